@@ -49,6 +49,9 @@ pub struct GaConfig {
     pub seed: u64,
     /// Reset seed of every evaluation. Default 0.
     pub eval_seed: u64,
+    /// Mutated copies of the seed genomes added to the initial population after them
+    /// (every gene crept with `mutation_sigma`), before the random fill. Default 0.
+    pub seed_mutants: usize,
 }
 
 impl Default for GaConfig {
@@ -65,6 +68,7 @@ impl Default for GaConfig {
             crossover: Crossover::Uniform,
             seed: 0,
             eval_seed: 0,
+            seed_mutants: 0,
         }
     }
 }
@@ -179,8 +183,9 @@ pub fn best_index(fitness: &[f64]) -> usize {
 }
 
 impl GaState {
-    /// The initial population: the `seeds` (truncated to the population), then uniform
-    /// random genomes, evaluated by `eval`.
+    /// The initial population: the `seeds` (truncated to the population), then
+    /// `cfg.seed_mutants` mutated copies of them, then uniform random genomes, evaluated
+    /// by `eval`.
     pub fn initial(
         cfg: &GaConfig,
         len: usize,
@@ -190,6 +195,14 @@ impl GaState {
     ) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
         let mut population: Vec<Vec<f64>> = seeds.iter().take(cfg.population).map(|g| g.iter().map(|x| x.clamp(-1.0, 1.0)).collect()).collect();
+        if !population.is_empty() && cfg.seed_mutants > 0 {
+            let creep = Normal::new(0.0, cfg.mutation_sigma.max(f64::MIN_POSITIVE)).expect("sigma validated");
+            let parents = population.len();
+            for m in 0..cfg.seed_mutants.min(cfg.population - parents) {
+                let child: Vec<f64> = population[m % parents].iter().map(|g| (g + creep.sample(&mut rng)).clamp(-1.0, 1.0)).collect();
+                population.push(child);
+            }
+        }
         while population.len() < cfg.population {
             population.push((0..len).map(|_| rng.random_range(-1.0..=1.0)).collect());
         }

@@ -77,6 +77,39 @@ enum Command {
         #[command(flatten)]
         o: Overrides,
     },
+    /// Human walking data: generate realistic recordings, or inspect a data set.
+    Gaitdata {
+        #[command(subcommand)]
+        command: GaitdataCommand,
+    },
+    /// Fit the CPG network to human reference signals (no physics) for seeding.
+    Preevolve {
+        /// Data files or folders (`NAME=PATH` names a device); repeatable.
+        #[arg(long, required = true)]
+        data: Vec<String>,
+        /// Mapping file (TOML): format and which channel is the reference of which joint.
+        #[arg(long)]
+        mapping: PathBuf,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Pre-evolution config (TOML: preset, [env], [ga], fitness, strategy, …).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Fitness: min_abs_corr, mean_corr, phase_free, nrmse.
+        #[arg(long)]
+        fitness: Option<String>,
+        /// Strategy: joint, or independent (each joint alone, then coupling).
+        #[arg(long)]
+        strategy: Option<String>,
+        #[command(flatten)]
+        o: Overrides,
+    },
+    /// Experiments over many GA runs.
+    Experiment {
+        #[command(subcommand)]
+        command: ExperimentCommand,
+    },
     /// Re-run a genome and report distance, lowest height, fall and time.
     Replay {
         /// A best.json.
@@ -85,6 +118,183 @@ enum Command {
         #[arg(long)]
         csv: Option<PathBuf>,
     },
+}
+
+#[derive(Subcommand)]
+enum GaitdataCommand {
+    /// Write Sensor Fusion logs of a synthetic walker (one file per phone) and the
+    /// matching mapping.toml.
+    Synth {
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Random seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Walking bouts, each after a jump.
+        #[arg(long, default_value_t = 2)]
+        bouts: usize,
+        /// Strides per bout.
+        #[arg(long, default_value_t = 10)]
+        strides: usize,
+        /// Steps per minute.
+        #[arg(long, default_value_t = 110.0)]
+        cadence: f64,
+        /// Sample rate (Hz).
+        #[arg(long, default_value_t = 100.0)]
+        rate_hz: f64,
+        /// Write only ACC lines (smaller files).
+        #[arg(long)]
+        no_gyro: bool,
+    },
+    /// Read a data set through the pipeline and print what was found: devices, jumps,
+    /// alignment, walking bouts, stride period.
+    Inspect {
+        /// Data files or folders; repeatable.
+        #[arg(long, required = true)]
+        data: Vec<String>,
+        /// Mapping file.
+        #[arg(long)]
+        mapping: PathBuf,
+        /// Write the reference signals (bout, time, one column per joint) to this CSV.
+        #[arg(long)]
+        csv: Option<PathBuf>,
+    },
+}
+
+#[derive(Subcommand)]
+enum ExperimentCommand {
+    /// Random vs pre-evolved seeding: N GA runs each, same budgets, independent seeds.
+    Seeding {
+        /// Runs per group.
+        #[arg(long, default_value_t = 10)]
+        runs: usize,
+        /// The pre-evolved genome (best.json of `cpggym-ga preevolve`).
+        #[arg(long = "preevolved", value_name = "BEST_JSON")]
+        seed_genome_file: PathBuf,
+        /// Share of the seeded population that is the seed and its mutants.
+        #[arg(long, default_value_t = 0.5)]
+        seeded_fraction: f64,
+        /// Fitness threshold for "generations to reach" (default: pooled median of the
+        /// final best fitness).
+        #[arg(long)]
+        threshold: Option<f64>,
+        /// Run config shared by both groups.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        #[command(flatten)]
+        o: Overrides,
+    },
+}
+
+fn load_reference(data: &[String], mapping: &PathBuf, dt: f64) -> Result<cpggym_agents::gaitdata::Reference> {
+    use cpggym_agents::gaitdata;
+    let m = gaitdata::Mapping::from_file(mapping)?;
+    let recs = gaitdata::load(data, &m)?;
+    Ok(gaitdata::prepare(recs, &m, dt)?)
+}
+
+fn print_reference(r: &cpggym_agents::gaitdata::Reference) {
+    for d in &r.devices {
+        let l: Vec<String> = d.landings.iter().map(|t| format!("{t:.2}")).collect();
+        println!("device {:10} clock shift {:+.3} s, jumps landing at [{}] s, worst disagreement {:.3} s", d.name, d.shift, l.join(", "), d.drift);
+    }
+    for (k, b) in r.bouts.iter().enumerate() {
+        println!("bout {}: from {:.2} s, {:.1} s of walking, stride period {:.3} s", k + 1, b.t0, b.signals[0].len() as f64 * r.dt, b.stride_period);
+    }
+    println!("joints: {}", r.joints.join(", "));
+    println!("mean stride period {:.3} s ({:.0} steps/min), {:.1} s of walking in {} bouts", r.stride_period(), 120.0 / r.stride_period(), r.seconds(), r.bouts.len());
+}
+
+fn preevolve(data: &[String], mapping: &PathBuf, out: &PathBuf, config: &Option<PathBuf>, fitness: &Option<String>, strategy: &Option<String>, o: &Overrides) -> Result<()> {
+    use cpggym_agents::preevolve::{self as pe, PreConfig};
+    use cpggym_agents::run::{history_csv, plot, write_atomic, BestGenome};
+    let mut cfg = match config {
+        Some(p) => {
+            let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            toml::from_str::<PreConfig>(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?
+        }
+        None => PreConfig::default(),
+    };
+    if let Some(f) = fitness {
+        cfg.fitness = f.parse().map_err(anyhow::Error::msg)?;
+    }
+    if let Some(s) = strategy {
+        cfg.strategy = s.parse().map_err(anyhow::Error::msg)?;
+    }
+    if let Some(p) = &o.preset {
+        cfg.preset = p.clone();
+    }
+    if let Some(v) = o.population {
+        cfg.ga.population = v;
+    }
+    if let Some(v) = o.generations {
+        cfg.ga.generations = v;
+    }
+    if let Some(v) = o.seed {
+        cfg.ga.seed = v;
+    }
+    if !o.endpoint.is_empty() || !o.seed_genome.is_empty() {
+        bail!("preevolve runs no physics: --endpoint and --seed-genome do not apply");
+    }
+    for (k, v) in cpggym_env::env::config::parse_overrides(&o.set).map_err(|e| anyhow::anyhow!("--set {e}"))? {
+        cfg.env.insert(k, v);
+    }
+    cfg.validate()?;
+    let env = cfg.env_config()?;
+    let reference = load_reference(data, mapping, env.cpg_dt)?;
+    print_reference(&reference);
+    if let Some(t) = o.threads.filter(|&t| t > 0) {
+        rayon::ThreadPoolBuilder::new().num_threads(t).build_global().ok();
+    }
+    let t0 = std::time::Instant::now();
+    let res = pe::run(&cfg, &reference)?;
+    let wall = t0.elapsed().as_secs_f64();
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    write_atomic(&out.join("config.toml"), toml::to_string(&cfg)?.as_bytes())?;
+    let best = BestGenome {
+        genome: res.genome.clone(),
+        names: res.names.clone(),
+        fitness: res.fit.fitness,
+        fitness_name: format!("preevolve/{}", serde_json::to_value(cfg.fitness)?.as_str().unwrap_or("?")),
+        generation: res.history.last().map_or(0, |h| h.generation),
+        summary: Default::default(),
+        env_config: toml::to_string(&res.env)?,
+    };
+    write_atomic(&out.join("best.json"), serde_json::to_string_pretty(&best)?.as_bytes())?;
+    let report = serde_json::json!({
+        "fit": res.fit,
+        "joints": reference.joints,
+        "reference_stride_period_s": reference.stride_period(),
+        "cpg_period_s": res.cpg_period,
+        "joint_alone_corr": res.joint_alone,
+        "evaluations": res.history.last().map(|h| h.evaluations),
+        "wall_seconds": wall,
+    });
+    write_atomic(&out.join("fit.json"), serde_json::to_string_pretty(&report)?.as_bytes())?;
+    write_atomic(&out.join("history.csv"), history_csv(&res.history).as_bytes())?;
+    plot(&out.join("fitness.svg"), &res.history)?;
+    let fitter = pe::fitter_for(&cfg, &reference)?;
+    pe::plot_fit(&out.join("fit.svg"), &fitter, &res.genome, &res.fit, 6.0)?;
+    for (j, name) in reference.joints.iter().enumerate() {
+        let alone = res.joint_alone.get(j).map(|a| format!("  (alone {a:.3})")).unwrap_or_default();
+        println!("  {name:18} corr {:.3}  nrmse {:.3}{alone}", res.fit.corr[j], res.fit.nrmse[j]);
+    }
+    println!(
+        "{}: {} fitness {:.4}; mean correlation {:.3}, lowest {:.3}; CPG period {} s vs stride {:.3} s; {} evaluations in {wall:.1} s",
+        out.display(),
+        best.fitness_name,
+        res.fit.fitness,
+        res.fit.mean_corr,
+        res.fit.min_corr,
+        res.cpg_period.map_or("?".into(), |p| format!("{p:.3}")),
+        reference.stride_period(),
+        res.history.last().map_or(0, |h| h.evaluations),
+    );
+    Ok(())
 }
 
 fn load(config: &Option<PathBuf>, o: &Overrides) -> Result<RunConfig> {
@@ -228,6 +438,41 @@ fn run(cli: Cli) -> Result<()> {
             }
         }
         Command::Replay { best, csv } => replay(&best, &csv)?,
+        Command::Gaitdata { command } => match command {
+            GaitdataCommand::Synth { out, seed, bouts, strides, cadence, rate_hz, no_gyro } => {
+                let cfg = cpggym_agents::gaitdata::synth::SynthConfig { seed, bouts, strides, cadence, rate_hz, gyro: !no_gyro, ..Default::default() };
+                let files = cpggym_agents::gaitdata::synth::write(&out, &cfg)?;
+                println!("wrote {} files to {}", files.len(), out.display());
+            }
+            GaitdataCommand::Inspect { data, mapping, csv } => {
+                let r = load_reference(&data, &mapping, 0.01)?;
+                print_reference(&r);
+                if let Some(p) = csv {
+                    let mut s = format!("bout,t,{}\n", r.joints.join(","));
+                    for (k, b) in r.bouts.iter().enumerate() {
+                        for i in 0..b.signals[0].len() {
+                            let row: Vec<String> = b.signals.iter().map(|x| format!("{:.5}", x[i])).collect();
+                            s.push_str(&format!("{},{:.3},{}\n", k + 1, b.t0 + i as f64 * r.dt, row.join(",")));
+                        }
+                    }
+                    std::fs::write(&p, s).with_context(|| format!("writing {}", p.display()))?;
+                }
+            }
+        },
+        Command::Preevolve { data, mapping, out, config, fitness, strategy, o } => preevolve(&data, &mapping, &out, &config, &fitness, &strategy, &o)?,
+        Command::Experiment { command } => match command {
+            ExperimentCommand::Seeding { runs, seed_genome_file, seeded_fraction, threshold, config, out, o } => {
+                let base = load(&config, &o)?;
+                if !seed_genome_file.is_file() {
+                    bail!("pre-evolved genome {} not found: run `cpggym-ga preevolve` first", seed_genome_file.display());
+                }
+                let mut cfg = cpggym_agents::experiment::SeedingConfig { base, runs, seed_genome: seed_genome_file, seeded_fraction, threshold };
+                cfg.adopt_seed_genome_settings()?;
+                let r = cpggym_agents::experiment::seeding(&cfg, &out)?;
+                println!("{}", cpggym_agents::experiment::markdown(&r));
+                println!("written to {}/summary.md, summary.json, curves.svg", out.display());
+            }
+        },
     }
     Ok(())
 }

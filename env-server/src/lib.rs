@@ -4,6 +4,7 @@
 #![warn(missing_docs)]
 
 pub mod cpg;
+pub mod dynamixel;
 pub mod robot;
 pub mod env;
 

@@ -21,6 +21,13 @@ enum Command {
     Serve(ServeArgs),
     /// Run one seeded episode with seeded random actions and print a digest of it.
     Rollout(cli::rollout::RolloutArgs),
+    /// Dynamixel bus tools (`dxl scan --port …`).
+    Dxl {
+        #[command(subcommand)]
+        command: cli::dxl::DxlCommand,
+    },
+    /// A virtual AX-12A chain on a pseudo-terminal, to try the tools without a robot.
+    DxlSim(cli::dxl::SimArgs),
 }
 
 #[derive(clap::Args)]
@@ -54,6 +61,20 @@ struct ServeArgs {
     /// idle (0: always sleep). Trades a little CPU for round-trip latency.
     #[arg(long, default_value_t = 0)]
     spin_us: u64,
+    /// Backend: `sim` (rapier3d, the default) or `dynamixel` (the real robot; one
+    /// client at a time).
+    #[arg(long, default_value = "sim")]
+    robot: String,
+    /// Serial port of the Dynamixel bus (with --robot dynamixel).
+    #[arg(long)]
+    port: Option<String>,
+    /// Baud rate of the bus.
+    #[arg(long, default_value_t = 1_000_000)]
+    baud: u32,
+    /// Hardware settings (TOML: control_hz, max_speed, torque_limit, soft_start_s,
+    /// [bus] timeout_ms/retries).
+    #[arg(long)]
+    dxl_config: Option<std::path::PathBuf>,
 }
 
 fn serve(a: ServeArgs) -> anyhow::Result<()> {
@@ -74,6 +95,29 @@ fn serve(a: ServeArgs) -> anyhow::Result<()> {
     if let Some(w) = a.workers {
         cfg.workers = w.max(1);
     }
+    match a.robot.as_str() {
+        "sim" => anyhow::ensure!(a.port.is_none(), "--port needs --robot dynamixel"),
+        "dynamixel" => {
+            let mut dxl: cpggym_env::dynamixel::DxlConfig = match &a.dxl_config {
+                Some(p) => toml::from_str(&std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?,
+                None => Default::default(),
+            };
+            dxl.port = a.port.clone().context("--robot dynamixel needs --port (e.g. /dev/ttyUSB0)")?;
+            dxl.bus.baud = a.baud;
+            dxl.validate().map_err(anyhow::Error::msg)?;
+            // Check the bus now, so a wrong port fails at start, not at the first make.
+            let mut bus = cpggym_env::dynamixel::Bus::open(&dxl.port, dxl.bus.clone())?;
+            let found = cpggym_env::dynamixel::scan(&mut bus, 1..=18)?;
+            eprintln!("cpggym-server: {} of 18 servos answer on {}", found.len(), dxl.port);
+            cfg.robot = Some(dxl);
+        }
+        other => anyhow::bail!("--robot {other}: expected sim or dynamixel"),
+    }
+    // Ctrl-C stops serving and drops every env: a real robot's torque goes off.
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let s = stop.clone();
+    ctrlc::set_handler(move || s.store(true, std::sync::atomic::Ordering::SeqCst)).context("installing the Ctrl-C handler")?;
+    cfg.stop = Some(stop);
     let mut server = cpggym_env::server::Server::bind(cfg)?;
     let ep = server.endpoint();
     eprintln!("cpggym-server: serving on {ep}");
@@ -92,6 +136,8 @@ fn main() {
         Command::SimBench(a) => cli::bench::run(a),
         Command::Rollout(a) => cli::rollout::run(a),
         Command::Serve(a) => serve(a),
+        Command::Dxl { command } => cli::dxl::run(command),
+        Command::DxlSim(a) => cli::dxl::sim(a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

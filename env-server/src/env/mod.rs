@@ -85,7 +85,13 @@ pub struct Info {
     pub fell: bool,
     /// What went wrong, if the episode ended on an error (e.g. a physics blow-up).
     pub error: Option<String>,
+    /// Quantities this backend cannot measure (the real robot has no torso pose or foot
+    /// contact sensor): listed here, left at placeholder values, never invented.
+    pub unavailable: Vec<&'static str>,
 }
+
+/// What the real robot cannot measure, so cannot report or reward.
+pub const UNMEASURED: [&str; 5] = ["torso_pose", "torso_velocity", "foot_contacts", "fitness", "reward"];
 
 /// The result of a step.
 #[derive(Debug, Clone, PartialEq)]
@@ -103,7 +109,9 @@ pub struct StepResult {
 }
 
 struct Episode {
-    robot: SimRobot,
+    robot: Box<dyn Robot>,
+    /// The robot is hardware that outlives episodes.
+    hardware: bool,
     network: Network,
     summary: EpisodeSummary,
     start_x: f64,
@@ -132,6 +140,8 @@ pub struct Env {
     rng: ChaCha8Rng,
     episode: Option<Episode>,
     sim_per_control: usize,
+    /// A hardware robot between episodes (during one it lives in the episode).
+    hardware: Option<Box<dyn Robot>>,
 }
 
 impl Env {
@@ -179,7 +189,37 @@ impl Env {
             rng: ChaCha8Rng::seed_from_u64(0),
             episode: None,
             sim_per_control,
+            hardware: None,
         })
+    }
+
+    /// An environment that drives a hardware robot (driven joints as `cfg.dof` says)
+    /// instead of a simulation. Every reset brings it back to the neutral pose.
+    pub fn with_hardware(mut cfg: EnvConfig, model: Arc<RobotModel>, robot: Box<dyn Robot>) -> Result<Self, EnvError> {
+        // The control loop's period is the substep: episode lengths and control periods
+        // are counted in it.
+        cfg.sim.dt = robot.dt() as f32;
+        let mut env = Self::with_model(cfg, model)?;
+        if robot.num_joints() != env.controlled.len() {
+            return Err(EnvError::Config(format!("the robot drives {} joints, dof {} needs {}", robot.num_joints(), env.cfg.dof, env.controlled.len())));
+        }
+        env.hardware = Some(robot);
+        Ok(env)
+    }
+
+    /// Whether this env drives a hardware robot.
+    pub fn is_hardware(&self) -> bool {
+        self.hardware.is_some() || self.episode.as_ref().is_some_and(|e| e.hardware)
+    }
+
+    /// Indices (in model order) of the driven joints.
+    pub fn controlled(&self) -> &[usize] {
+        &self.controlled
+    }
+
+    /// Neutral angles of all the model's joints.
+    pub fn neutral_pose(&self) -> &[f32] {
+        &self.neutral_all
     }
 
     /// The configuration.
@@ -268,7 +308,21 @@ impl Env {
             }
             sim_cfg.start_angles = Some(start);
         }
-        let robot = SimRobot::new(self.model.clone(), sim_cfg, &self.controlled, &neutral_all)?;
+        if let Some(ep) = self.episode.take() {
+            if ep.hardware {
+                self.hardware = Some(ep.robot);
+            }
+        }
+        let hardware = self.hardware.is_some();
+        let robot: Box<dyn Robot> = match self.hardware.take() {
+            Some(mut hw) => {
+                let r = hw.restart(&self.neutral);
+                self.hardware = Some(hw);
+                r?;
+                self.hardware.take().expect("just put back")
+            }
+            None => Box::new(SimRobot::new(self.model.clone(), sim_cfg, &self.controlled, &neutral_all)?),
+        };
         let network = Network::new(self.base.clone()).map_err(EnvError::Config)?;
         let torso = robot.torso();
         let n = self.controlled.len();
@@ -278,6 +332,7 @@ impl Env {
             ..Default::default()
         };
         self.episode = Some(Episode {
+            hardware,
             start_x: torso.position.x as f64,
             start_y: torso.position.y as f64,
             robot,
@@ -349,6 +404,13 @@ impl Env {
         let dt = ep.robot.dt();
         let t = ep.robot.torso();
         ep.robot.joint_state(&mut ep.q, &mut ep.qd);
+        if !ep.robot.measures_torso() {
+            let s = &mut ep.summary;
+            s.duration = ep.robot.time();
+            ep.robot.torques(&mut ep.tau);
+            s.energy += ep.tau.iter().zip(&ep.qd).map(|(t, w)| (t * w).abs() as f64).sum::<f64>() * dt;
+            return ep.q.iter().chain(&ep.qd).all(|x| x.is_finite());
+        }
         let finite = t.position.is_finite() && t.rotation.is_finite() && t.linvel.is_finite() && t.angvel.is_finite()
             && ep.q.iter().chain(&ep.qd).all(|x| x.is_finite());
         if !finite {
@@ -386,7 +448,8 @@ impl Env {
         let errored = ep.is_some_and(|e| e.error.is_some());
         // An episode cut short by a blow-up or a diverging CPG scores at most 0: an
         // optimiser must not find its best gaits in numerical failure.
-        let fitness = finished.then(|| {
+        let measured = ep.is_none_or(|e| e.robot.measures_torso());
+        let fitness = (finished && measured).then(|| {
             let f = self.cfg.fitness.evaluate(&summary, &self.cfg.gait_weights);
             if errored { f.min(0.0) } else { f }
         });
@@ -397,6 +460,7 @@ impl Env {
             fitness_name: self.cfg.fitness.name(),
             fitness,
             error: ep.and_then(|e| e.error.clone()),
+            unavailable: if measured { Vec::new() } else { UNMEASURED.to_vec() },
             summary,
         }
     }
@@ -501,6 +565,9 @@ impl Env {
             reward -= w.asymmetry * after.asymmetry();
         }
         let info = self.info(finished);
+        if !info.unavailable.is_empty() {
+            reward = 0.0;
+        }
         if let Some(ep) = self.episode.as_mut() {
             ep.done = finished;
         }
@@ -510,12 +577,17 @@ impl Env {
 
     /// The simulated robot of the current episode, for inspection and replay tools.
     pub fn robot(&self) -> Option<&SimRobot> {
-        self.episode.as_ref().map(|e| &e.robot)
+        self.episode.as_ref().and_then(|e| e.robot.as_sim())
     }
 
     /// Mutable access to the simulated robot (e.g. to push it).
     pub fn robot_mut(&mut self) -> Option<&mut SimRobot> {
-        self.episode.as_mut().map(|e| &mut e.robot)
+        self.episode.as_mut().and_then(|e| e.robot.as_sim_mut())
+    }
+
+    /// The robot of the current episode, whatever the backend.
+    pub fn backend(&self) -> Option<&dyn Robot> {
+        self.episode.as_ref().map(|e| e.robot.as_ref())
     }
 
     /// The CPG network of the current episode.
@@ -523,8 +595,10 @@ impl Env {
         self.episode.as_ref().map(|e| &e.network)
     }
 
-    /// Ends the episode and frees the world. `step` afterwards needs a new `reset`.
+    /// Ends the episode and frees the world (a hardware robot is released: torque
+    /// off). `step` afterwards needs a new `reset`.
     pub fn close(&mut self) {
         self.episode = None;
+        self.hardware = None;
     }
 }

@@ -19,6 +19,10 @@ pub enum RobotError {
     /// The backend could not be set up as configured.
     #[error("robot configuration: {0}")]
     Config(String),
+    /// The hardware failed: a bus error, a missing servo, or a servo protecting itself.
+    /// Torque has been switched off.
+    #[error("robot hardware: {0}")]
+    Hardware(String),
     /// The physics produced NaN or infinity.
     #[error("physics blow-up (non-finite state) at t = {time:.3} s")]
     PhysicsBlowUp {
@@ -78,4 +82,29 @@ pub trait Robot: Send {
     fn torso(&self) -> TorsoState;
     /// Whether the right and left soles touch the ground.
     fn foot_contacts(&self) -> [bool; 2];
+    /// Torques (N·m) at the driven joints: computed in simulation, estimated from the
+    /// servos' load readings on hardware.
+    fn torques(&self, out: &mut [f32]);
+    /// Height of the torso origin at the start (m).
+    fn start_height(&self) -> f32;
+    /// Whether [`Robot::torso`] and [`Robot::foot_contacts`] are measurements. The real
+    /// robot has no sensor for them: its values there are placeholders, and whatever
+    /// depends on them is reported unavailable, never invented.
+    fn measures_torso(&self) -> bool {
+        true
+    }
+    /// Makes the robot ready for a new episode: time restarts and the driven joints go
+    /// (slowly, on hardware) to `neutral`. A simulation is rebuilt instead, so by
+    /// default this is an error.
+    fn restart(&mut self, _neutral: &[f32]) -> Result<(), RobotError> {
+        Err(RobotError::Config("this backend is rebuilt for every episode, not restarted".into()))
+    }
+    /// The simulation behind this backend, if it is one.
+    fn as_sim(&self) -> Option<&SimRobot> {
+        None
+    }
+    /// Mutable access to the simulation, if it is one.
+    fn as_sim_mut(&mut self) -> Option<&mut SimRobot> {
+        None
+    }
 }

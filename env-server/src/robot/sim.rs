@@ -599,4 +599,20 @@ impl Robot for SimRobot {
     fn foot_contacts(&self) -> [bool; 2] {
         self.feet.map(|f| self.world.narrow_phase.contact_pair(f, self.ground).is_some_and(|p| p.has_any_active_contact()))
     }
+
+    fn torques(&self, out: &mut [f32]) {
+        SimRobot::torques(self, out)
+    }
+
+    fn start_height(&self) -> f32 {
+        SimRobot::start_height(self)
+    }
+
+    fn as_sim(&self) -> Option<&SimRobot> {
+        Some(self)
+    }
+
+    fn as_sim_mut(&mut self) -> Option<&mut SimRobot> {
+        Some(self)
+    }
 }

@@ -49,6 +49,12 @@ pub struct ServerConfig {
     /// Default 0: measured on this 2-vCPU VM, the client's spin pays and the server's
     /// does not (docs/benchmarks.md).
     pub spin: Duration,
+    /// Serve the real robot on this Dynamixel bus instead of simulations: one client
+    /// at a time owns it. Default none.
+    pub robot: Option<crate::dynamixel::DxlConfig>,
+    /// Stop serving when this becomes true (a Ctrl-C handler sets it), dropping every
+    /// env: a real robot's torque goes off. Default none.
+    pub stop: Option<Arc<std::sync::atomic::AtomicBool>>,
 }
 
 impl Default for ServerConfig {
@@ -64,6 +70,8 @@ impl Default for ServerConfig {
             exit_with_parent: None,
             verbose: false,
             spin: Duration::ZERO,
+            robot: None,
+            stop: None,
         }
     }
 }
@@ -120,6 +128,8 @@ pub struct Server {
     stats: Stats,
     curve: bool,
     in_flight: usize,
+    /// Set while an env owns the real robot.
+    robot_busy: Arc<std::sync::atomic::AtomicBool>,
 }
 
 const DONE_ENDPOINT: &str = "inproc://cpggym-done";
@@ -166,6 +176,7 @@ impl Server {
             next_env: 1,
             stats: Stats::new(),
             in_flight: 0,
+            robot_busy: Arc::new(std::sync::atomic::AtomicBool::new(false)),
         })
     }
 
@@ -190,6 +201,11 @@ impl Server {
                     Err(e) => return Err(sock_err("poll", e)),
                 }
             };
+            if self.cfg.stop.as_ref().is_some_and(|s| s.load(std::sync::atomic::Ordering::SeqCst)) {
+                eprintln!("cpggym-server: stopping");
+                self.sessions.clear();
+                return Ok(());
+            }
             if router_ready || done_ready {
                 last_activity = Instant::now();
             }
@@ -469,7 +485,10 @@ impl Server {
             Some(_) => return Err(Failure::new(Code::BadMessage, "`kwargs` must be a map")),
         }
         let cfg = EnvConfig::default().with_overrides(&overrides).map_err(|e| Failure::new(Code::BadKwargs, e))?;
-        let env = Env::new(cfg).map_err(|e| Failure::new(Code::BadKwargs, e.to_string()))?;
+        let env = match &self.cfg.robot {
+            None => Env::new(cfg).map_err(|e| Failure::new(Code::BadKwargs, e.to_string()))?,
+            Some(dxl) => self.make_hardware(cfg, dxl.clone())?,
+        };
         let handle = self.next_env;
         self.next_env += 1;
         let reply = describe(handle, id, &env);
@@ -478,6 +497,28 @@ impl Server {
             s.envs.insert(handle, Arc::new(Mutex::new(env)));
         }
         Ok(reply)
+    }
+
+    /// An env over the real robot, if no other env owns it.
+    fn make_hardware(&self, cfg: EnvConfig, dxl: crate::dynamixel::DxlConfig) -> Result<Env, Failure> {
+        use std::sync::atomic::Ordering;
+        if self.robot_busy.swap(true, Ordering::SeqCst) {
+            return Err(Failure::new(Code::RobotBusy, "robot busy: another env owns the real robot; close it (or wait for its session to be reclaimed)"));
+        }
+        let release = |e: Failure| {
+            self.robot_busy.store(false, Ordering::SeqCst);
+            e
+        };
+        let probe = Env::new(cfg.clone()).map_err(|e| release(Failure::new(Code::BadKwargs, e.to_string())))?;
+        let model = Arc::new(probe.model().clone());
+        let bus = crate::dynamixel::Bus::open(&dxl.port, dxl.bus.clone()).map_err(|e| release(Failure::new(Code::RobotError, e.to_string())))?;
+        let mut robot = crate::dynamixel::DxlRobot::connect(bus, model.clone(), probe.controlled(), probe.neutral_pose(), dxl)
+            .map_err(|e| release(Failure::new(Code::RobotError, e.to_string())))?;
+        for w in &robot.startup().warnings {
+            eprintln!("cpggym-server: warning: {w}");
+        }
+        robot.release_on_drop(self.robot_busy.clone());
+        Env::with_hardware(cfg, model, Box::new(robot)).map_err(|e| Failure::new(Code::BadKwargs, e.to_string()))
     }
 
     fn close(&mut self, identity: &[u8], req: &Value) -> Result<Value, Failure> {
@@ -542,18 +583,24 @@ impl Server {
                     }
                     Some(_) => return Handled::Now(Err(Failure::new(Code::BadMessage, "`options` must be a map or nil"))),
                 }
-                Handled::Inline(Box::new(move || {
+                let hardware = lock(&env).is_hardware();
+                let work: Box<dyn FnOnce() -> (Value, u64, f64) + Send> = Box::new(move || {
                     let mut env = lock(&env);
                     match env.reset(seed) {
                         Ok(obs) => (ok(vec![("env", Value::from(h)), ("obs", f32_bin(&obs))]), 0, 0.0),
                         Err(e) => (protocol::error(&env_failure(e)), 0, 0.0),
                     }
-                }))
+                });
+                if hardware {
+                    Handled::Later(work)
+                } else {
+                    Handled::Inline(work)
+                }
             }
             Op::Step => {
-                let (want, mode) = {
+                let (want, mode, hardware) = {
                     let e = lock(&env);
-                    (e.action_space().len(), e.config().mode)
+                    (e.action_space().len(), e.config().mode, e.is_hardware())
                 };
                 let action = match get(req, "action").ok_or_else(|| Failure::new(Code::BadMessage, "step needs `action`")).and_then(|a| decode_f32(a, get(req, "dtype"), want)) {
                     Ok(a) => a,
@@ -569,9 +616,10 @@ impl Server {
                         Err(e) => (protocol::error(&env_failure(e)), 0, 0.0),
                     }
                 });
+                // A real robot's step waits on the bus and the clock: never on the I/O thread.
                 match mode {
-                    Mode::Cpg => Handled::Inline(work),
-                    Mode::Gait => Handled::Later(work),
+                    Mode::Cpg if !hardware => Handled::Inline(work),
+                    _ => Handled::Later(work),
                 }
             }
         }
@@ -673,6 +721,7 @@ fn env_failure(e: EnvError) -> Failure {
         EnvError::EpisodeOver => Code::EpisodeOver,
         EnvError::BadAction(_) => Code::BadAction,
         EnvError::Config(_) => Code::BadKwargs,
+        EnvError::Robot(crate::robot::RobotError::Hardware(_)) => Code::RobotError,
         EnvError::Robot(_) => Code::Internal,
     };
     Failure::new(code, e.to_string())

@@ -35,6 +35,10 @@ pub enum Code {
     EpisodeOver,
     /// The client has too many requests queued or envs open.
     TooManyRequests,
+    /// The server drives the real robot and another client owns it.
+    RobotBusy,
+    /// The robot hardware failed (bus, missing servo, a servo protecting itself).
+    RobotError,
     /// A bug on the server's side; the server keeps serving.
     Internal,
 }
@@ -55,6 +59,8 @@ impl Code {
             Code::StepBeforeReset => "step_before_reset",
             Code::EpisodeOver => "episode_over",
             Code::TooManyRequests => "too_many_requests",
+            Code::RobotBusy => "robot_busy",
+            Code::RobotError => "robot_error",
             Code::Internal => "internal",
         }
     }
