@@ -110,13 +110,30 @@ enum Command {
         #[command(subcommand)]
         command: ExperimentCommand,
     },
-    /// Re-run a genome and report distance, lowest height, fall and time.
+    /// Re-run a genome and report distance, lowest height, fall and time; or play it
+    /// on the real robot (`--robot dynamixel --port /dev/ttyUSB0`).
     Replay {
         /// A best.json.
         best: PathBuf,
-        /// Write a per-step trajectory (torso pose, joint angles) to this CSV.
+        /// Write a per-step trajectory to this CSV: torso pose and joint angles in
+        /// simulation; commanded and measured joint angles on the robot.
         #[arg(long)]
         csv: Option<PathBuf>,
+        /// `sim` (default) or `dynamixel`.
+        #[arg(long, default_value = "sim")]
+        robot: String,
+        /// Serial port of the Dynamixel bus.
+        #[arg(long)]
+        port: Option<String>,
+        /// Baud rate.
+        #[arg(long, default_value_t = 1_000_000)]
+        baud: u32,
+        /// Hardware settings (TOML: control_hz, max_speed, torque_limit, soft_start_s, [bus]).
+        #[arg(long)]
+        dxl_config: Option<PathBuf>,
+        /// Seconds to play (default: the genome's episode length).
+        #[arg(long)]
+        seconds: Option<f64>,
     },
 }
 
@@ -400,6 +417,85 @@ fn replay(best: &PathBuf, csv: &Option<PathBuf>) -> Result<()> {
     Ok(())
 }
 
+/// Plays a genome on the real robot at the CPG rate, logging commanded and measured
+/// joint angles, and switches torque off at the end, on error and on Ctrl-C.
+fn replay_robot(best: &PathBuf, csv: &Option<PathBuf>, port: &str, baud: u32, dxl_config: &Option<PathBuf>, seconds: Option<f64>) -> Result<()> {
+    use cpggym_env::dynamixel::{Bus, DxlConfig, DxlRobot};
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let b = read_best(best)?;
+    let mut cfg = EnvConfig::from_toml(&b.env_config).map_err(|e| anyhow::anyhow!("env config in {}: {e}", best.display()))?;
+    let mut dxl: DxlConfig = match dxl_config {
+        Some(p) => toml::from_str(&std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?,
+        None => DxlConfig::default(),
+    };
+    dxl.port = port.to_string();
+    dxl.bus.baud = baud;
+    cfg.mode = Mode::Cpg;
+    cfg.base_genome = b.genome.iter().map(|&g| g as f32 as f64).collect();
+    cfg.control_hz = dxl.control_hz;
+    if let Some(s) = seconds {
+        cfg.episode_seconds = s;
+    }
+    let probe = Env::new(cfg.clone())?;
+    let model = std::sync::Arc::new(probe.model().clone());
+    let bus = Bus::open(port, dxl.bus.clone())?;
+    let robot = DxlRobot::connect(bus, model.clone(), probe.controlled(), probe.neutral_pose(), dxl)?;
+    for w in &robot.startup().warnings {
+        eprintln!("warning: {w}");
+    }
+    let mut env = Env::with_hardware(cfg, model, Box::new(robot))?;
+    let stop = std::sync::Arc::new(AtomicBool::new(false));
+    let s = stop.clone();
+    ctrlc::set_handler(move || s.store(true, Ordering::SeqCst)).context("installing the Ctrl-C handler")?;
+    env.reset(Some(0))?;
+    let names = env.joint_names();
+    let mut out = match csv {
+        Some(p) => {
+            let mut f = std::io::BufWriter::new(std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?);
+            let mut header = vec!["t".to_string()];
+            header.extend(names.iter().map(|n| format!("cmd.{n}")));
+            header.extend(names.iter().map(|n| format!("meas.{n}")));
+            writeln!(f, "{}", header.join(","))?;
+            Some(f)
+        }
+        None => None,
+    };
+    let zeros = vec![0.0f32; env.action_space().len()];
+    let (mut cmd, mut q, mut qd) = (vec![0.0f32; names.len()], vec![0.0f32; names.len()], vec![0.0f32; names.len()]);
+    let mut worst = 0.0f32;
+    let mut outcome = Ok(());
+    loop {
+        if stop.load(Ordering::SeqCst) {
+            eprintln!("interrupted: stopping the robot");
+            break;
+        }
+        let r = env.step(&zeros)?;
+        if let Some(robot) = env.backend() {
+            robot.commanded(&mut cmd);
+            robot.joint_state(&mut q, &mut qd);
+            worst = cmd.iter().zip(&q).map(|(c, m)| (c - m).abs()).fold(worst, f32::max);
+            if let Some(f) = out.as_mut() {
+                let row: Vec<String> = std::iter::once(r.info.time).chain(cmd.iter().chain(&q).map(|&v| v as f64)).map(|v| format!("{v:.5}")).collect();
+                writeln!(f, "{}", row.join(","))?;
+            }
+        }
+        if let Some(e) = &r.info.error {
+            outcome = Err(anyhow::anyhow!("stopped: {e}"));
+            break;
+        }
+        if r.terminated || r.truncated {
+            println!("played {:.2} s on {port}; largest commanded-measured gap {:.3} rad", r.info.time, worst);
+            break;
+        }
+    }
+    if let Some(mut f) = out {
+        f.flush()?;
+    }
+    // Torque off before returning, whatever happened.
+    env.close();
+    outcome
+}
+
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Evolve { config, out, o } => {
@@ -437,7 +533,19 @@ fn run(cli: Cli) -> Result<()> {
                 seed = Some(dir.join("best.json"));
             }
         }
-        Command::Replay { best, csv } => replay(&best, &csv)?,
+        Command::Replay { best, csv, robot, port, baud, dxl_config, seconds } => match robot.as_str() {
+            "sim" => {
+                if port.is_some() || dxl_config.is_some() {
+                    bail!("--port and --dxl-config need --robot dynamixel");
+                }
+                if seconds.is_some() {
+                    bail!("--seconds applies to --robot dynamixel; the simulation replays the genome's episode");
+                }
+                replay(&best, &csv)?
+            }
+            "dynamixel" => replay_robot(&best, &csv, &port.context("--robot dynamixel needs --port (e.g. /dev/ttyUSB0)")?, baud, &dxl_config, seconds)?,
+            other => bail!("--robot {other}: expected sim or dynamixel"),
+        },
         Command::Gaitdata { command } => match command {
             GaitdataCommand::Synth { out, seed, bouts, strides, cadence, rate_hz, no_gyro } => {
                 let cfg = cpggym_agents::gaitdata::synth::SynthConfig { seed, bouts, strides, cadence, rate_hz, gyro: !no_gyro, ..Default::default() };

@@ -259,7 +259,7 @@ fn preevolve_and_the_seeding_experiment_run_from_the_command_line() {
     assert_eq!(text, again);
     // Other settings in the same folder are refused.
     let mut other = args.to_vec();
-    other[4] = "3";
+    other[5] = "3";
     let out = std::process::Command::new(ga).args(&other).output().unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("holds an experiment with other settings"));

@@ -41,16 +41,16 @@ pub fn run(cmd: DxlCommand) -> Result<()> {
             }
             let ids: Vec<u8> = if a.all { (0..=253).collect() } else { (1..=18).collect() };
             let found = dynamixel::scan(&mut bus, ids.iter().copied())?;
-            println!("{:>3}  {:>5}  {:>3}  {:>5}  {:>6}  {:>5}  error", "id", "model", "fw", "tick", "volts", "°C");
+            println!("{:>3}  {:>6}  {:>3}  {:>5}  {:>6}  {:>5}  {:>6}  error", "id", "model", "fw", "tick", "volts", "°C", "torque");
             for s in &found {
                 let model = if s.model == dynamixel::control_table::AX12A_MODEL { "AX-12A".to_string() } else { s.model.to_string() };
-                println!("{:>3}  {:>6}  {:>3}  {:>5}  {:>6.1}  {:>5}  {}", s.id, model, s.firmware, s.position, s.voltage, s.temperature, s.error);
+                println!("{:>3}  {:>6}  {:>3}  {:>5}  {:>6.1}  {:>5}  {:>6}  {}", s.id, model, s.firmware, s.position, s.voltage, s.temperature, if s.torque { "on" } else { "off" }, s.error);
             }
             let missing: Vec<String> = ids.iter().filter(|i| !found.iter().any(|s| s.id == **i)).map(|i| i.to_string()).collect();
             if !a.all && !missing.is_empty() {
                 println!("missing of 1-18: {}", missing.join(", "));
             }
-            println!("{} servo(s) found on {} at {} baud", found.len(), a.port, a.baud);
+            println!("found {} servo(s) on {} at {} baud", found.len(), a.port, a.baud);
             Ok(())
         }
     }

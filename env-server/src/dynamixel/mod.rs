@@ -27,6 +27,8 @@ pub struct ScanEntry {
     pub voltage: f64,
     /// Present temperature (°C).
     pub temperature: u8,
+    /// Torque enabled.
+    pub torque: bool,
     /// Error bits of its last reply.
     pub error: protocol::ErrorBits,
 }
@@ -49,6 +51,7 @@ pub fn scan(bus: &mut Bus, ids: impl IntoIterator<Item = u8>) -> Result<Vec<Scan
             position: control_table::u16_le(&d[36..38]),
             voltage: d[42] as f64 / 10.0,
             temperature: d[43],
+            torque: d[24] != 0,
             error: r.error,
         });
     }

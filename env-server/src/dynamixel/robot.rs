@@ -22,7 +22,8 @@ pub struct DxlConfig {
     /// Bus settings.
     pub bus: BusConfig,
     /// Control rate (Hz): one SYNC_WRITE of goals and one READ per driven servo each
-    /// period. Default 50.
+    /// period. Default 40: 18 reads at 1 Mbps and the default 0.5 ms return delay take
+    /// about 13 ms, and 40 Hz divides the environment's default 20 Hz control rate.
     pub control_hz: f64,
     /// Moving Speed limit of every servo (rad/s). Default 3.0 (about half the no-load
     /// speed).
@@ -37,7 +38,7 @@ pub struct DxlConfig {
 
 impl Default for DxlConfig {
     fn default() -> Self {
-        Self { port: String::new(), bus: BusConfig::default(), control_hz: 50.0, max_speed: 3.0, torque_limit: 0.5, soft_start_s: 2.0, realtime: true }
+        Self { port: String::new(), bus: BusConfig::default(), control_hz: 40.0, max_speed: 3.0, torque_limit: 0.5, soft_start_s: 2.0, realtime: true }
     }
 }
 
@@ -124,6 +125,18 @@ impl DxlRobot {
                 std::path::Path::new(bus.port()).file_name().and_then(|n| n.to_str()).unwrap_or("ttyUSB0")
             ));
         }
+        for j in &model.joints {
+            for (what, a) in [("lower", j.lower), ("upper", j.upper)] {
+                let t = ct::CENTER_TICK as f64 + j.sign as f64 * (a as f64 + j.offset as f64) / ct::RAD_PER_TICK;
+                if !(0.0..=ct::MAX_TICK as f64).contains(&t.round()) {
+                    let reach = tick_to_angle(angle_to_tick(a, j.sign, j.offset), j.sign, j.offset);
+                    warnings.push(format!(
+                        "{} (servo {}): its {what} limit {a:.3} rad maps to tick {t:.0}, outside 0-1023; it stops at {reach:.3} rad (check the calibration in models/bioloid_joints.toml)",
+                        j.name, j.servo_id
+                    ));
+                }
+            }
+        }
         let mut r = Self {
             bus,
             controlled: controlled.to_vec(),
@@ -182,11 +195,6 @@ impl DxlRobot {
     /// Start-up findings (latency timer, warnings).
     pub fn startup(&self) -> &StartupReport {
         &self.report
-    }
-
-    /// Goals last sent to the driven joints (rad), after clamping and the ramp.
-    pub fn commanded(&self) -> &[f32] {
-        &self.commanded
     }
 
     /// Whether torque is on.
@@ -271,13 +279,10 @@ impl Robot for DxlRobot {
                 self.ramp = None;
             }
         }
-        let ticks: Vec<(u8, u16)> = self
-            .model
-            .joints
-            .iter()
-            .zip(&goals)
-            .map(|(j, &g)| (j.servo_id, angle_to_tick(j.clamp(g), j.sign, j.offset)))
-            .collect();
+        // Targets are clamped to the safe limits already. The ramp is not: a joint found
+        // outside its limits at start-up is led back slowly from where it is, not
+        // snapped to the limit.
+        let ticks: Vec<(u8, u16)> = self.model.joints.iter().zip(&goals).map(|(j, &g)| (j.servo_id, angle_to_tick(g, j.sign, j.offset))).collect();
         if let Err(e) = self.bus.sync_write(ct::GOAL_POSITION, &ticks) {
             return Err(self.fail(hw(e)));
         }
@@ -344,6 +349,10 @@ impl Robot for DxlRobot {
 
     fn start_height(&self) -> f32 {
         0.0
+    }
+
+    fn commanded(&self, out: &mut [f32]) {
+        out.copy_from_slice(&self.commanded);
     }
 
     fn measures_torso(&self) -> bool {

@@ -85,6 +85,9 @@ pub trait Robot: Send {
     /// Torques (N·m) at the driven joints: computed in simulation, estimated from the
     /// servos' load readings on hardware.
     fn torques(&self, out: &mut [f32]);
+    /// Goal angles (rad) of the driven joints as last applied, after clamping (and, on
+    /// hardware, the soft-start ramp and tick rounding).
+    fn commanded(&self, out: &mut [f32]);
     /// Height of the torso origin at the start (m).
     fn start_height(&self) -> f32;
     /// Whether [`Robot::torso`] and [`Robot::foot_contacts`] are measurements. The real

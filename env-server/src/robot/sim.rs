@@ -608,6 +608,10 @@ impl Robot for SimRobot {
         SimRobot::start_height(self)
     }
 
+    fn commanded(&self, out: &mut [f32]) {
+        out.copy_from_slice(&self.goals);
+    }
+
     fn as_sim(&self) -> Option<&SimRobot> {
         Some(self)
     }
