@@ -118,7 +118,8 @@ pub struct GenerationStats {
     pub worst: f64,
     /// Mean over genes of the population's standard deviation.
     pub diversity: f64,
-    /// Evaluations so far.
+    /// Evaluations (simulations) run so far; a child identical to a genome of its
+    /// parents' generation reuses that fitness and is not counted.
     pub evaluations: u64,
     /// Simulated seconds so far.
     pub sim_seconds: f64,
@@ -139,7 +140,8 @@ pub struct GaState {
     pub rng: ChaCha8Rng,
     /// One row per generation so far.
     pub history: Vec<GenerationStats>,
-    /// Evaluations so far.
+    /// Evaluations (simulations) run so far; a child identical to a genome of its
+    /// parents' generation reuses that fitness and is not counted.
     pub evaluations: u64,
     /// Simulated seconds so far.
     pub sim_seconds: f64,
@@ -271,8 +273,44 @@ impl GaState {
             children.push(child);
         }
         // Elites keep their fitness: the same genome from the same reset scores the same.
-        let evals = eval(&children);
-        next_fit.extend(evals.iter().map(|e| e.fitness));
+        // So does any child that is bit for bit a member of this generation (a copy
+        // without crossover or mutation, or a crossover of identical parents) or an
+        // earlier child of this batch: with the report's settings a fifth to a half of
+        // the children are such copies. Only the new genomes are simulated.
+        let key = |g: &[f64]| g.iter().map(|x| x.to_bits()).collect::<Vec<u64>>();
+        let known: std::collections::HashMap<Vec<u64>, f64> =
+            self.population.iter().zip(&self.fitness).map(|(g, &f)| (key(g), f)).collect();
+        let mut fresh: Vec<Vec<f64>> = Vec::new();
+        let mut fresh_index: std::collections::HashMap<Vec<u64>, usize> = std::collections::HashMap::new();
+        enum Source {
+            Known(f64),
+            Fresh(usize),
+        }
+        let sources: Vec<Source> = children
+            .iter()
+            .map(|c| {
+                let k = key(c);
+                if let Some(&f) = known.get(&k) {
+                    Source::Known(f)
+                } else {
+                    let n = fresh.len();
+                    let i = *fresh_index.entry(k).or_insert_with(|| {
+                        fresh.push(c.clone());
+                        n
+                    });
+                    Source::Fresh(i)
+                }
+            })
+            .collect();
+        let evals = if fresh.is_empty() { Vec::new() } else { eval(&fresh) };
+        if evals.len() != fresh.len() {
+            // The evaluator failed (the caller holds the error): leave this generation.
+            return;
+        }
+        next_fit.extend(sources.iter().map(|s| match s {
+            Source::Known(f) => *f,
+            Source::Fresh(i) => evals[*i].fitness,
+        }));
         next.extend(children);
         self.evaluations += evals.len() as u64;
         self.sim_seconds += evals.iter().map(|e| e.sim_seconds).sum::<f64>();
@@ -288,5 +326,34 @@ impl GaState {
     pub fn best(&self) -> (&[f64], f64) {
         let b = best_index(&self.fitness);
         (&self.population[b], self.fitness[b])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn copies_reuse_their_fitness_and_only_new_genomes_are_evaluated() {
+        // Rarely mutate, never cross: most children are copies of their parent.
+        let cfg = GaConfig { population: 12, generations: 5, mutation_prob: 0.02, crossover_prob: 0.0, ..GaConfig::default() };
+        let f = |g: &[f64]| g.iter().map(|x| -(x - 0.5).powi(2)).sum::<f64>();
+        let calls = std::cell::Cell::new(0usize);
+        let mut eval = |gs: &[Vec<f64>]| {
+            calls.set(calls.get() + gs.len());
+            gs.iter().map(|g| Evaluation { fitness: f(g), sim_seconds: 1.0 }).collect()
+        };
+        let mut st = GaState::initial(&cfg, 8, &[], &mut eval, 0.0);
+        for _ in 0..cfg.generations {
+            st.next_generation(&cfg, &mut eval);
+            // Every fitness is the genome's own, reused or not.
+            for (g, &fit) in st.population.iter().zip(&st.fitness) {
+                assert_eq!(fit, f(g));
+            }
+        }
+        let full = cfg.population + cfg.generations * (cfg.population - cfg.elitism);
+        assert_eq!(st.evaluations as usize, calls.get());
+        assert!(calls.get() < full * 2 / 3, "{} of {full} evaluated", calls.get());
+        assert_eq!(st.sim_seconds, calls.get() as f64);
     }
 }
