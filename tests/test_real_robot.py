@@ -146,3 +146,19 @@ def test_replay_plays_a_genome_and_logs_commanded_and_measured(chain, tmp_path):
     assert header[1] == "cmd.r_shoulder_pitch" and header[19] == "meas.r_shoulder_pitch"
     assert len(lines) == 1 + 40  # 1 s at 40 Hz
     assert torque_off_everywhere(chain)
+
+
+def test_ctrl_c_during_replay_switches_torque_off(chain):
+    import signal
+    from pathlib import Path
+    ga = Path(server_binary()).with_name("cpggym-ga")
+    root = Path(__file__).resolve().parent.parent
+    p = subprocess.Popen([str(ga), "replay", str(root / "docs/runs/zero-weights-18dof.json"), "--robot", "dynamixel",
+                          "--port", chain.port, "--seconds", "60"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(1.5)
+    assert p.poll() is None, p.stderr.read()
+    p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=10)
+    assert p.returncode == 0, err
+    assert "interrupted: stopping the robot" in err
+    assert torque_off_everywhere(chain)

@@ -280,9 +280,13 @@ fn plot_curves(path: &Path, h: &[(bool, usize, u64, Vec<GenerationStats>)]) -> R
             .collect()
     };
     let (r, s) = (band(false), band(true));
-    let lo = r.iter().chain(&s).map(|x| x.1).fold(f64::INFINITY, f64::min);
-    let hi = r.iter().chain(&s).map(|x| x.2).fold(f64::NEG_INFINITY, f64::max);
-    let (lo, hi) = if hi > lo { (lo, hi) } else { (lo - 1.0, hi + 1.0) };
+    // Non-finite values (a run whose every genome diverged) would break the axes.
+    let finite = |x: &&(f64, f64, f64)| x.0.is_finite() && x.1.is_finite() && x.2.is_finite();
+    let lo = r.iter().chain(&s).filter(finite).map(|x| x.1).fold(f64::INFINITY, f64::min);
+    let hi = r.iter().chain(&s).filter(finite).map(|x| x.2).fold(f64::NEG_INFINITY, f64::max);
+    let (lo, hi) = if lo.is_finite() && hi.is_finite() && hi > lo { (lo, hi) } else { (0.0, 1.0) };
+    let r: Vec<(f64, f64, f64)> = r.into_iter().map(|x| if finite(&&x) { x } else { (lo, lo, lo) }).collect();
+    let s: Vec<(f64, f64, f64)> = s.into_iter().map(|x| if finite(&&x) { x } else { (lo, lo, lo) }).collect();
     let tmp = path.with_extension("svg.tmp");
     {
         let root = SVGBackend::new(&tmp, (800, 480)).into_drawing_area();

@@ -173,6 +173,16 @@ fn stats(generation: usize, pop: &[Vec<f64>], fitness: &[f64], st: (u64, f64, f6
     GenerationStats { generation, best, mean, worst, diversity, evaluations: st.0, sim_seconds: st.1, wall_seconds: st.2 }
 }
 
+/// NaN ranks above every number in a total order, so a NaN fitness would win every
+/// tournament and the elite slot: it counts as the worst instead.
+fn sane(f: f64) -> f64 {
+    if f.is_nan() {
+        f64::NEG_INFINITY
+    } else {
+        f
+    }
+}
+
 /// Index of the best fitness; ties go to the lower index, so the choice is deterministic.
 pub fn best_index(fitness: &[f64]) -> usize {
     let mut b = 0;
@@ -210,7 +220,7 @@ impl GaState {
         }
         let t0 = std::time::Instant::now();
         let evals = eval(&population);
-        let fitness: Vec<f64> = evals.iter().map(|e| e.fitness).collect();
+        let fitness: Vec<f64> = evals.iter().map(|e| sane(e.fitness)).collect();
         let sim: f64 = evals.iter().map(|e| e.sim_seconds).sum();
         let wall = wall0 + t0.elapsed().as_secs_f64();
         let n = population.len() as u64;
@@ -309,7 +319,7 @@ impl GaState {
         }
         next_fit.extend(sources.iter().map(|s| match s {
             Source::Known(f) => *f,
-            Source::Fresh(i) => evals[*i].fitness,
+            Source::Fresh(i) => sane(evals[*i].fitness),
         }));
         next.extend(children);
         self.evaluations += evals.len() as u64;

@@ -218,14 +218,22 @@ impl Fitter {
                 }
             }
         }
-        net.is_finite().then_some(out)
+        // A network whose outputs run away is diverging even while its state is still
+        // finite; its sums of squares would overflow into NaN correlations.
+        let bounded = out.iter().all(|o| o.iter().all(|v| v.abs() < 1e6));
+        (net.is_finite() && bounded).then_some(out)
     }
 
     /// The fit of a genome.
     pub fn score(&self, genes: &[f64]) -> Fit {
         let Ok(params) = self.layout.decode(genes) else { return Fit::default() };
         let Some(y) = self.outputs(&params) else { return Fit { fitness: -1.0, ..Fit::default() } };
-        self.score_outputs(&y)
+        let fit = self.score_outputs(&y);
+        if fit.fitness.is_finite() {
+            fit
+        } else {
+            Fit { fitness: -1.0, finite: false, ..fit }
+        }
     }
 
     /// The fit of given outputs (fitted joints × samples from the transient on).

@@ -265,8 +265,9 @@ pub fn plot(path: &Path, h: &[GenerationStats]) -> Result<()> {
         let root = SVGBackend::new(&tmp, (800, 480)).into_drawing_area();
         root.fill(&WHITE).map_err(|e| anyhow::anyhow!("plot: {e}"))?;
         let gmax = h.last().map_or(1, |r| r.generation.max(1)) as f64;
-        let lo = h.iter().map(|r| r.mean.min(r.best)).fold(f64::INFINITY, f64::min);
-        let hi = h.iter().map(|r| r.best).fold(f64::NEG_INFINITY, f64::max);
+        // Generations whose values are not finite (every genome diverged) are left out.
+        let lo = h.iter().flat_map(|r| [r.mean, r.best]).filter(|v| v.is_finite()).fold(f64::INFINITY, f64::min);
+        let hi = h.iter().map(|r| r.best).filter(|v| v.is_finite()).fold(f64::NEG_INFINITY, f64::max);
         let (lo, hi) = if lo.is_finite() && hi.is_finite() && hi > lo { (lo, hi) } else { (lo.min(0.0) - 1.0, hi.max(0.0) + 1.0) };
         let pad = (hi - lo) * 0.05;
         let mut chart = ChartBuilder::on(&root)
@@ -278,12 +279,12 @@ pub fn plot(path: &Path, h: &[GenerationStats]) -> Result<()> {
             .map_err(|e| anyhow::anyhow!("plot: {e}"))?;
         chart.configure_mesh().x_desc("generation").y_desc("fitness").draw().map_err(|e| anyhow::anyhow!("plot: {e}"))?;
         chart
-            .draw_series(LineSeries::new(h.iter().map(|r| (r.generation as f64, r.best)), &RED))
+            .draw_series(LineSeries::new(h.iter().filter(|r| r.best.is_finite()).map(|r| (r.generation as f64, r.best)), &RED))
             .map_err(|e| anyhow::anyhow!("plot: {e}"))?
             .label("best")
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED));
         chart
-            .draw_series(LineSeries::new(h.iter().map(|r| (r.generation as f64, r.mean)), &BLUE))
+            .draw_series(LineSeries::new(h.iter().filter(|r| r.mean.is_finite()).map(|r| (r.generation as f64, r.mean)), &BLUE))
             .map_err(|e| anyhow::anyhow!("plot: {e}"))?
             .label("mean")
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE));
