@@ -36,8 +36,8 @@ pub fn run(cmd: DxlCommand) -> Result<()> {
     match cmd {
         DxlCommand::Scan(a) => {
             let mut bus = Bus::open(&a.port, BusConfig { baud: a.baud, timeout_ms: a.timeout_ms, retries: 0 })?;
-            if dynamixel::bus::ftdi_latency_ms(&a.port) == Some(16) {
-                eprintln!("warning: the FTDI latency timer of {} is 16 ms; set it to 1 for control loops (README: Real robot)", a.port);
+            if let Some(w) = dynamixel::bus::latency_warning(&a.port, dynamixel::bus::ftdi_latency_ms(&a.port)) {
+                eprintln!("warning: {w}");
             }
             let ids: Vec<u8> = if a.all { (0..=253).collect() } else { (1..=18).collect() };
             let found = dynamixel::scan(&mut bus, ids.iter().copied())?;

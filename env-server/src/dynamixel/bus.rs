@@ -220,7 +220,42 @@ impl Bus {
 
 /// The FTDI latency timer (ms) of a `/dev/ttyUSBn` port, where sysfs has it.
 pub fn ftdi_latency_ms(port: &str) -> Option<u32> {
+    ftdi_latency_ms_under(std::path::Path::new("/sys"), port)
+}
+
+/// [`ftdi_latency_ms`] with sysfs mounted at `sys`.
+pub fn ftdi_latency_ms_under(sys: &std::path::Path, port: &str) -> Option<u32> {
     let name = std::path::Path::new(port).file_name()?.to_str()?;
-    let path = format!("/sys/bus/usb-serial/devices/{name}/latency_timer");
+    let path = sys.join("bus/usb-serial/devices").join(name).join("latency_timer");
     std::fs::read_to_string(path).ok()?.trim().parse().ok()
+}
+
+/// The start-up warning for a latency timer left at the FTDI default of 16 ms.
+pub fn latency_warning(port: &str, latency_ms: Option<u32>) -> Option<String> {
+    let name = std::path::Path::new(port).file_name().and_then(|n| n.to_str()).unwrap_or("ttyUSB0");
+    (latency_ms == Some(16)).then(|| {
+        format!("{port}: the FTDI latency timer is 16 ms, which caps the loop near 30 Hz: `echo 1 | sudo tee /sys/bus/usb-serial/devices/{name}/latency_timer`")
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn latency_timer_is_read_and_16_ms_warned_about() {
+        let sys = std::env::temp_dir().join(format!("cpggym-sys-{}", std::process::id()));
+        let dir = sys.join("bus/usb-serial/devices/ttyUSB3");
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("latency_timer"), "16\n").unwrap();
+        let ms = ftdi_latency_ms_under(&sys, "/dev/ttyUSB3");
+        assert_eq!(ms, Some(16));
+        let w = latency_warning("/dev/ttyUSB3", ms).unwrap();
+        assert!(w.contains("16 ms") && w.contains("devices/ttyUSB3/latency_timer"), "{w}");
+        std::fs::write(dir.join("latency_timer"), "1\n").unwrap();
+        assert_eq!(latency_warning("/dev/ttyUSB3", ftdi_latency_ms_under(&sys, "/dev/ttyUSB3")), None);
+        // A pty has no such file: nothing to warn about.
+        assert_eq!(ftdi_latency_ms_under(&sys, "/dev/pts/4"), None);
+        std::fs::remove_dir_all(&sys).unwrap();
+    }
 }

@@ -5,7 +5,7 @@
 //! overload or overheating bit stops the motion, and torque is switched off whenever
 //! the backend is dropped (exit, error, Ctrl-C handled by the caller, client gone).
 
-use super::bus::{ftdi_latency_ms, Bus, BusConfig, BusError};
+use super::bus::{ftdi_latency_ms, latency_warning, Bus, BusConfig, BusError};
 use super::control_table as ct;
 use crate::robot::{Robot, RobotError, RobotModel, TorsoState};
 use rapier3d::math::{Rotation, Vector};
@@ -118,13 +118,7 @@ impl DxlRobot {
         cfg.validate().map_err(RobotError::Config)?;
         let mut warnings = Vec::new();
         let latency_ms = ftdi_latency_ms(bus.port());
-        if latency_ms == Some(16) {
-            warnings.push(format!(
-                "{}: the FTDI latency timer is 16 ms, which caps the loop near 30 Hz: `echo 1 | sudo tee /sys/bus/usb-serial/devices/{}/latency_timer`",
-                bus.port(),
-                std::path::Path::new(bus.port()).file_name().and_then(|n| n.to_str()).unwrap_or("ttyUSB0")
-            ));
-        }
+        warnings.extend(latency_warning(bus.port(), latency_ms));
         for j in &model.joints {
             for (what, a) in [("lower", j.lower), ("upper", j.upper)] {
                 let t = ct::CENTER_TICK as f64 + j.sign as f64 * (a as f64 + j.offset as f64) / ct::RAD_PER_TICK;
