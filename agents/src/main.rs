@@ -43,6 +43,24 @@ struct Overrides {
     seed_genome: Vec<PathBuf>,
 }
 
+impl Overrides {
+    /// The preset and GA flags, over a config's values.
+    fn apply(&self, preset: &mut String, ga: &mut cpggym_agents::ga::GaConfig) {
+        if let Some(p) = &self.preset {
+            *preset = p.clone();
+        }
+        if let Some(v) = self.population {
+            ga.population = v;
+        }
+        if let Some(v) = self.generations {
+            ga.generations = v;
+        }
+        if let Some(v) = self.seed {
+            ga.seed = v;
+        }
+    }
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// Start a run: `cpggym-ga evolve --config FILE.toml --out runs/NAME`.
@@ -242,18 +260,7 @@ fn preevolve(data: &[String], mapping: &PathBuf, out: &PathBuf, config: &Option<
     if let Some(s) = strategy {
         cfg.strategy = s.parse().map_err(anyhow::Error::msg)?;
     }
-    if let Some(p) = &o.preset {
-        cfg.preset = p.clone();
-    }
-    if let Some(v) = o.population {
-        cfg.ga.population = v;
-    }
-    if let Some(v) = o.generations {
-        cfg.ga.generations = v;
-    }
-    if let Some(v) = o.seed {
-        cfg.ga.seed = v;
-    }
+    o.apply(&mut cfg.preset, &mut cfg.ga);
     if !o.endpoint.is_empty() || !o.seed_genome.is_empty() {
         bail!("preevolve runs no physics: --endpoint and --seed-genome do not apply");
     }
@@ -319,18 +326,7 @@ fn load(config: &Option<PathBuf>, o: &Overrides) -> Result<RunConfig> {
         Some(p) => RunConfig::from_file(p)?,
         None => RunConfig::default(),
     };
-    if let Some(p) = &o.preset {
-        cfg.preset = p.clone();
-    }
-    if let Some(v) = o.population {
-        cfg.ga.population = v;
-    }
-    if let Some(v) = o.generations {
-        cfg.ga.generations = v;
-    }
-    if let Some(v) = o.seed {
-        cfg.ga.seed = v;
-    }
+    o.apply(&mut cfg.preset, &mut cfg.ga);
     if let Some(v) = o.threads {
         cfg.threads = v;
     }
@@ -424,8 +420,8 @@ fn replay_robot(best: &PathBuf, csv: &Option<PathBuf>, port: &str, baud: u32, dx
     use std::sync::atomic::{AtomicBool, Ordering};
     let b = read_best(best)?;
     let mut cfg = EnvConfig::from_toml(&b.env_config).map_err(|e| anyhow::anyhow!("env config in {}: {e}", best.display()))?;
-    let mut dxl: DxlConfig = match dxl_config {
-        Some(p) => toml::from_str(&std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?,
+    let mut dxl = match dxl_config {
+        Some(p) => DxlConfig::from_file(p).map_err(anyhow::Error::msg)?,
         None => DxlConfig::default(),
     };
     dxl.port = port.to_string();

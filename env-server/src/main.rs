@@ -98,9 +98,9 @@ fn serve(a: ServeArgs) -> anyhow::Result<()> {
     match a.robot.as_str() {
         "sim" => anyhow::ensure!(a.port.is_none(), "--port needs --robot dynamixel"),
         "dynamixel" => {
-            let mut dxl: cpggym_env::dynamixel::DxlConfig = match &a.dxl_config {
-                Some(p) => toml::from_str(&std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?,
-                None => Default::default(),
+            let mut dxl = match &a.dxl_config {
+                Some(p) => cpggym_env::dynamixel::DxlConfig::from_file(p).map_err(anyhow::Error::msg)?,
+                None => cpggym_env::dynamixel::DxlConfig::default(),
             };
             dxl.port = a.port.clone().context("--robot dynamixel needs --port (e.g. /dev/ttyUSB0)")?;
             dxl.bus.baud = a.baud;

@@ -43,6 +43,14 @@ impl Default for DxlConfig {
 }
 
 impl DxlConfig {
+    /// Reads a TOML file of these settings; errors name the file and the key.
+    pub fn from_file(path: &std::path::Path) -> Result<Self, String> {
+        let text = std::fs::read_to_string(path).map_err(|e| format!("reading {}: {e}", path.display()))?;
+        let cfg: Self = toml::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+        cfg.validate().map_err(|e| format!("{}: {e}", path.display()))?;
+        Ok(cfg)
+    }
+
     /// Checks ranges; errors name the key.
     pub fn validate(&self) -> Result<(), String> {
         if !(self.control_hz.is_finite() && self.control_hz > 0.0 && self.control_hz <= 500.0) {
