@@ -31,9 +31,13 @@ proptest! {
         prop_assert!(d.pending() <= chunks.iter().map(|c| c.len()).sum::<usize>());
     }
 
+    /// Protocol 1.0 has no byte stuffing: an `FF FF` inside a rejected frame can be
+    /// taken for a header, and 1 in 256 such phantoms passes the checksum (proptest
+    /// found one). The bus covers that by matching the reply's ID and retrying; this
+    /// property holds for frames whose bytes hold no `FF`.
     #[test]
     fn packets_survive_garbage_and_a_corrupt_neighbour(
-        id in 0u8..=253, code in any::<u8>(), params in proptest::collection::vec(any::<u8>(), 0..60),
+        id in 0u8..=253, code in 0u8..0xFF, params in proptest::collection::vec(0u8..0xFF, 0..60),
         garbage in proptest::collection::vec(0u8..0xFF, 0..64),
         flip in 4usize..200, mask in 1u8..=255,
     ) {
@@ -42,6 +46,7 @@ proptest! {
         // Corrupt a byte after the length: the frame keeps its boundaries, the sum breaks.
         let k = 4 + flip % (bad.len() - 4);
         bad[k] ^= mask;
+        prop_assume!(bad[k] != 0xFF);
         let mut d = Decoder::new();
         d.push(&garbage);
         d.push(&bad);

@@ -315,12 +315,14 @@ impl Env {
         }
         let hardware = self.hardware.is_some();
         let robot: Box<dyn Robot> = match self.hardware.take() {
-            Some(mut hw) => {
-                let r = hw.restart(&self.neutral);
-                self.hardware = Some(hw);
-                r?;
-                self.hardware.take().expect("just put back")
-            }
+            Some(mut hw) => match hw.restart(&self.neutral) {
+                Ok(()) => hw,
+                Err(e) => {
+                    // Kept, so that close() (or drop) still switches its torque off.
+                    self.hardware = Some(hw);
+                    return Err(e.into());
+                }
+            },
             None => Box::new(SimRobot::new(self.model.clone(), sim_cfg, &self.controlled, &neutral_all)?),
         };
         let network = Network::new(self.base.clone()).map_err(EnvError::Config)?;
