@@ -214,7 +214,8 @@ impl VirtualChain {
                     *s = VirtualServo::new(1, pos);
                     (ErrorBits(0), vec![])
                 }
-                Instruction::SyncWrite => unreachable!("handled above"),
+                // Answered (by no reply) before this loop.
+                Instruction::SyncWrite => continue,
             };
             if p.id == BROADCAST_ID {
                 continue;

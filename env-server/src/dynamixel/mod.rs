@@ -44,6 +44,9 @@ pub fn scan(bus: &mut Bus, ids: impl IntoIterator<Item = u8>) -> Result<Vec<Scan
         }
         let r = bus.read(id, 0, 44)?;
         let d = &r.data;
+        if d.len() < 44 {
+            return Err(BusError::Corrupt { id, detail: format!("asked for 44 bytes, got {} ({})", d.len(), r.error), tries: 1 });
+        }
         out.push(ScanEntry {
             id,
             model: control_table::u16_le(&d[0..2]),

@@ -301,6 +301,10 @@ impl Robot for DxlRobot {
                 let e = RobotError::Hardware(format!("servo {id} ({}) reports {}: motion stopped, torque off", j.name, r.error));
                 return Err(self.fail(e));
             }
+            if r.data.len() < 6 {
+                let e = RobotError::Hardware(format!("servo {id} ({}) answered {} of 6 bytes ({}): motion stopped, torque off", j.name, r.data.len(), r.error));
+                return Err(self.fail(e));
+            }
             let s = sign as f32;
             self.q[i] = tick_to_angle(ct::u16_le(&r.data[0..2]), sign, offset);
             self.qd[i] = s * ct::speed_to_rad_s(ct::u16_le(&r.data[2..4])) as f32;
