@@ -120,6 +120,9 @@ enum Command {
         /// Strategy: joint, or independent (each joint alone, then coupling).
         #[arg(long)]
         strategy: Option<String>,
+        /// Independent restarts of the network search, the best kept (`restarts`).
+        #[arg(long)]
+        restarts: Option<usize>,
         #[command(flatten)]
         o: Overrides,
     },
@@ -244,7 +247,8 @@ fn print_reference(r: &cpggym_agents::gaitdata::Reference) {
     println!("mean stride period {:.3} s ({:.0} steps/min), {:.1} s of walking in {} bouts", r.stride_period(), 120.0 / r.stride_period(), r.seconds(), r.bouts.len());
 }
 
-fn preevolve(data: &[String], mapping: &PathBuf, out: &PathBuf, config: &Option<PathBuf>, fitness: &Option<String>, strategy: &Option<String>, o: &Overrides) -> Result<()> {
+#[allow(clippy::too_many_arguments)]
+fn preevolve(data: &[String], mapping: &PathBuf, out: &PathBuf, config: &Option<PathBuf>, fitness: &Option<String>, strategy: &Option<String>, restarts: Option<usize>, o: &Overrides) -> Result<()> {
     use cpggym_agents::preevolve::{self as pe, PreConfig};
     use cpggym_agents::run::{history_csv, plot, write_atomic, BestGenome};
     let mut cfg = match config {
@@ -256,6 +260,9 @@ fn preevolve(data: &[String], mapping: &PathBuf, out: &PathBuf, config: &Option<
     };
     if let Some(f) = fitness {
         cfg.fitness = f.parse().map_err(anyhow::Error::msg)?;
+    }
+    if let Some(r) = restarts {
+        cfg.restarts = r;
     }
     if let Some(s) = strategy {
         cfg.strategy = s.parse().map_err(anyhow::Error::msg)?;
@@ -295,7 +302,8 @@ fn preevolve(data: &[String], mapping: &PathBuf, out: &PathBuf, config: &Option<
         "reference_stride_period_s": reference.stride_period(),
         "cpg_period_s": res.cpg_period,
         "joint_alone_corr": res.joint_alone,
-        "evaluations": res.history.last().map(|h| h.evaluations),
+        "evaluations": res.evaluations,
+        "restart_fitness": res.restart_fitness,
         "wall_seconds": wall,
     });
     write_atomic(&out.join("fit.json"), serde_json::to_string_pretty(&report)?.as_bytes())?;
@@ -307,6 +315,8 @@ fn preevolve(data: &[String], mapping: &PathBuf, out: &PathBuf, config: &Option<
         let alone = res.joint_alone.get(j).map(|a| format!("  (alone {a:.3})")).unwrap_or_default();
         println!("  {name:18} corr {:.3}  nrmse {:.3}{alone}", res.fit.corr[j], res.fit.nrmse[j]);
     }
+    let restarts: Vec<String> = res.restart_fitness.iter().map(|f| format!("{f:.3}")).collect();
+    println!("  restarts of the network search: {} (best kept)", restarts.join(", "));
     println!(
         "{}: {} fitness {:.4}; mean correlation {:.3}, lowest {:.3}; CPG period {} s vs stride {:.3} s; {} evaluations in {wall:.1} s",
         out.display(),
@@ -316,7 +326,7 @@ fn preevolve(data: &[String], mapping: &PathBuf, out: &PathBuf, config: &Option<
         res.fit.min_corr,
         res.cpg_period.map_or("?".into(), |p| format!("{p:.3}")),
         reference.stride_period(),
-        res.history.last().map_or(0, |h| h.evaluations),
+        res.evaluations,
     );
     Ok(())
 }
@@ -563,7 +573,7 @@ fn run(cli: Cli) -> Result<()> {
                 }
             }
         },
-        Command::Preevolve { data, mapping, out, config, fitness, strategy, o } => preevolve(&data, &mapping, &out, &config, &fitness, &strategy, &o)?,
+        Command::Preevolve { data, mapping, out, config, fitness, strategy, restarts, o } => preevolve(&data, &mapping, &out, &config, &fitness, &strategy, restarts, &o)?,
         Command::Experiment { command } => match command {
             ExperimentCommand::Seeding { runs, seed_genome_file, seeded_fraction, threshold, config, out, o } => {
                 let base = load(&config, &o)?;

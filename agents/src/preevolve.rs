@@ -94,6 +94,11 @@ pub struct PreConfig {
     /// Generations of a final fine-grained search around the best (σ / 4, every gene
     /// mutated with probability 0.1, seeded with the best and its mutants). Default 150.
     pub polish_generations: usize,
+    /// Independent restarts of the network search (main search and polish), the best
+    /// kept. Default 4: the coupled search is multimodal, and one run's result depends
+    /// on its seed far more than on its length (measured on the shipped data: mean
+    /// correlation 0.82–0.91 over seeds, against 0.86–0.89 for runs 5× longer).
+    pub restarts: usize,
     /// CPG time run before the comparison starts (s). Default 3.
     pub transient_s: f64,
     /// Longest stretch of each bout compared (s). Default 12.
@@ -106,7 +111,7 @@ impl Default for PreConfig {
         env.insert("genome".into(), toml::Value::String("full".into()));
         env.insert("genome_ranges.tau_octaves".into(), toml::Value::Float(2.0));
         let ga = GaConfig { population: 40, generations: 150, tournament_size: 3, elitism: 2, mutation_prob: 0.05, mutation_sigma: 0.2, ..GaConfig::default() };
-        Self { preset: "bioloid8-arm".into(), env, fitness: PreFitness::default(), strategy: Strategy::default(), ga, joint_generations: 150, polish_generations: 150, transient_s: 3.0, window_s: 12.0 }
+        Self { preset: "bioloid8-arm".into(), env, fitness: PreFitness::default(), strategy: Strategy::default(), ga, joint_generations: 150, polish_generations: 150, restarts: 4, transient_s: 3.0, window_s: 12.0 }
     }
 }
 
@@ -123,6 +128,9 @@ impl PreConfig {
         let env = self.env_config()?;
         if self.strategy == Strategy::Independent && env.genome != GenomeKind::Full {
             bail!("the independent strategy fits each oscillator's own parameters: set env genome = \"full\"");
+        }
+        if !(1..=100).contains(&self.restarts) {
+            bail!("restarts must be in [1, 100], got {}", self.restarts);
         }
         if !(self.transient_s >= 0.0 && self.transient_s <= 60.0) {
             bail!("transient_s must be in [0, 60], got {}", self.transient_s);
@@ -338,63 +346,57 @@ pub struct PreResult {
     pub cpg_period: Option<f64>,
     /// Phase-free correlation each joint's oscillator reached alone (`independent`).
     pub joint_alone: Vec<f64>,
+    /// Best fitness of each restart of the network search (the result is the best).
+    pub restart_fitness: Vec<f64>,
+    /// Network evaluations in all: per-joint searches and every restart (the history
+    /// counts the winning restart's only).
+    pub evaluations: u64,
 }
 
 fn evolve(cfg: &GaConfig, fitter: &Fitter, seeds: &[Vec<f64>]) -> GaState {
-    let mut eval = |g: &[Vec<f64>]| -> Vec<Evaluation> {
-        g.par_iter().map(|x| Evaluation { fitness: fitter.score(x).fitness, sim_seconds: 0.0 }).collect()
-    };
-    let mut st = GaState::initial(cfg, fitter.layout().len(), seeds, &mut eval, 0.0);
+    evolve_with(cfg, fitter.layout().len(), seeds, |x| fitter.score(x).fitness)
+}
+
+fn evolve_with(cfg: &GaConfig, len: usize, seeds: &[Vec<f64>], score: impl Fn(&[f64]) -> f64 + Sync) -> GaState {
+    let mut eval = |g: &[Vec<f64>]| -> Vec<Evaluation> { g.par_iter().map(|x| Evaluation { fitness: score(x), sim_seconds: 0.0 }).collect() };
+    let mut st = GaState::initial(cfg, len, seeds, &mut eval, 0.0);
     while st.generation < cfg.generations {
         st.next_generation(cfg, &mut eval);
     }
     st
 }
 
-/// Runs the pre-evolution of `cfg` against `reference`.
-pub fn run(cfg: &PreConfig, reference: &Reference) -> Result<PreResult> {
-    cfg.validate()?;
-    let env = cfg.env_config()?;
-    let (layout, joints) = layout_of(&env)?;
-    let fitter = Fitter::new(layout.clone(), &joints, reference.clone(), cfg.fitness, env.cpg_dt, cfg.transient_s, cfg.window_s)?;
-    let mut seeds = Vec::new();
-    let mut joint_alone = Vec::new();
-    let mut ga = cfg.ga.clone();
-    if cfg.strategy == Strategy::Independent {
-        // Each joint alone: one oscillator with the same ranges and tonic, phase-free.
-        let mut seed = vec![0.0; layout.len()];
-        let w = layout.n * (layout.n - 1);
-        for (k, jname) in reference.joints.iter().enumerate() {
-            let mut one = GenomeLayout::new(GenomeKind::Full, 1, layout.base.gain[0], layout.base.input_model, layout.base.tonic[0]);
-            one.ranges = layout.ranges;
-            let mut single = reference.clone();
-            single.joints = vec![jname.clone()];
-            for b in &mut single.bouts {
-                b.signals = vec![b.signals[k].clone()];
-            }
-            let f1 = Fitter::new(one, std::slice::from_ref(jname), single, PreFitness::PhaseFree, env.cpg_dt, cfg.transient_s, cfg.window_s)?;
-            let st = evolve(&GaConfig { generations: cfg.joint_generations, seed: cfg.ga.seed.wrapping_add(k as u64 + 1), ..cfg.ga.clone() }, &f1, &[]);
-            let (g, f) = st.best();
-            joint_alone.push(f);
-            let i = fitter.osc[k];
-            seed[w + 6 * i..w + 6 * i + 6].copy_from_slice(g);
+/// One network search: the GA from `seeds`, then the polish around its best, as one
+/// history.
+fn network_search(cfg: &PreConfig, ga: &GaConfig, fitter: &Fitter, seeds: &[Vec<f64>], lock_oscillators: bool) -> GaState {
+    let mut st = match (lock_oscillators, seeds.first()) {
+        (true, Some(seed)) => {
+            // The couplings alone first, each oscillator held as fitted: mutating an
+            // oscillator's own genes moves it off a waveform its own search found in a
+            // narrow region, so a joint search over everything mostly loses it again.
+            let w = fitter.layout().n * (fitter.layout().n - 1);
+            let compose = |c: &[f64]| -> Vec<f64> {
+                let mut g = seed.clone();
+                g[..w].copy_from_slice(c);
+                g
+            };
+            let mut st = evolve_with(&GaConfig { seed_mutants: 0, ..ga.clone() }, w, &[vec![0.0; w]], |c| fitter.score(&compose(c)).fitness);
+            st.population = st.population.iter().map(|c| compose(c)).collect();
+            st
         }
-        zero_amplitude_genes(&layout, &mut seed);
-        seeds.push(seed);
-        ga.seed_mutants = ga.seed_mutants.max(ga.population / 2);
-    }
-    let mut st = evolve(&ga, &fitter, &seeds);
+        _ => evolve(ga, fitter, seeds),
+    };
     if cfg.polish_generations > 0 {
         let best = st.best().0.to_vec();
         let polish = GaConfig {
             generations: cfg.polish_generations,
-            mutation_sigma: cfg.ga.mutation_sigma / 4.0,
+            mutation_sigma: ga.mutation_sigma / 4.0,
             mutation_prob: 0.1,
-            seed_mutants: cfg.ga.population / 2,
-            seed: cfg.ga.seed.wrapping_add(1000),
-            ..cfg.ga.clone()
+            seed_mutants: ga.population / 2,
+            seed: ga.seed.wrapping_add(1000),
+            ..ga.clone()
         };
-        let p = evolve(&polish, &fitter, &[best]);
+        let p = evolve(&polish, fitter, &[best]);
         // One history: the polish's generations continue the main search's.
         let (g0, e0) = (st.generation, st.evaluations);
         for mut row in p.history.into_iter().skip(1) {
@@ -407,12 +409,77 @@ pub fn run(cfg: &PreConfig, reference: &Reference) -> Result<PreResult> {
         st.generation += p.generation;
         st.evaluations += p.evaluations;
     }
+    st
+}
+
+/// Runs the pre-evolution of `cfg` against `reference`.
+pub fn run(cfg: &PreConfig, reference: &Reference) -> Result<PreResult> {
+    cfg.validate()?;
+    let env = cfg.env_config()?;
+    let (layout, joints) = layout_of(&env)?;
+    let fitter = Fitter::new(layout.clone(), &joints, reference.clone(), cfg.fitness, env.cpg_dt, cfg.transient_s, cfg.window_s)?;
+    let mut seeds = Vec::new();
+    let mut joint_alone = Vec::new();
+    let mut joint_evaluations: u64 = 0;
+    let mut ga = cfg.ga.clone();
+    if cfg.strategy == Strategy::Independent {
+        // Each joint alone: one oscillator with the same ranges and tonic, phase-free.
+        let mut seed = vec![0.0; layout.len()];
+        let w = layout.n * (layout.n - 1);
+        let mut alone = Vec::with_capacity(reference.joints.len());
+        for (k, jname) in reference.joints.iter().enumerate() {
+            let mut one = GenomeLayout::new(GenomeKind::Full, 1, layout.base.gain[0], layout.base.input_model, layout.base.tonic[0]);
+            one.ranges = layout.ranges;
+            let mut single = reference.clone();
+            single.joints = vec![jname.clone()];
+            for b in &mut single.bouts {
+                b.signals = vec![b.signals[k].clone()];
+            }
+            let f1 = Fitter::new(one, std::slice::from_ref(jname), single, PreFitness::PhaseFree, env.cpg_dt, cfg.transient_s, cfg.window_s)?;
+            let st = evolve(&GaConfig { generations: cfg.joint_generations, seed: cfg.ga.seed.wrapping_add(k as u64 + 1), ..cfg.ga.clone() }, &f1, &[]);
+            joint_evaluations += st.evaluations;
+            alone.push((f1, st.best().0.to_vec()));
+        }
+        // Exchange: the fit is phase-free, so an oscillator found for one joint is a
+        // candidate for every other (left and right limbs move alike, half a stride
+        // apart). A single search per joint often stalls on a poorer waveform than its
+        // mirror's (measured: left shoulder 0.85 alone, 0.93 with the right's oscillator).
+        let winners: Vec<Vec<f64>> = alone.iter().map(|(_, g)| g.clone()).collect();
+        for (k, (f1, _)) in alone.iter().enumerate() {
+            let (g, f) = winners
+                .iter()
+                .map(|g| (g, f1.score(g).fitness))
+                .fold((&winners[k], f64::NEG_INFINITY), |best, c| if c.1 > best.1 { c } else { best });
+            joint_alone.push(f);
+            let i = fitter.osc[k];
+            seed[w + 6 * i..w + 6 * i + 6].copy_from_slice(g);
+        }
+        zero_amplitude_genes(&layout, &mut seed);
+        seeds.push(seed);
+        ga.seed_mutants = ga.seed_mutants.max(ga.population / 2);
+    }
+    let mut best: Option<GaState> = None;
+    let mut restart_fitness = Vec::with_capacity(cfg.restarts);
+    let mut evaluations = joint_evaluations;
+    for r in 0..cfg.restarts as u64 {
+        // Restart 0 keeps the configured seeds; the others are far from the per-joint
+        // searches' seeds (seed + joint + 1).
+        let seed = cfg.ga.seed.wrapping_add(10_000 * r);
+        let st = network_search(cfg, &GaConfig { seed, ..ga.clone() }, &fitter, &seeds, cfg.strategy == Strategy::Independent);
+        let f = st.best().1;
+        restart_fitness.push(f);
+        evaluations += st.evaluations;
+        if best.as_ref().is_none_or(|b| f > b.best().1) {
+            best = Some(st);
+        }
+    }
+    let st = best.context("at least one restart")?;
     let (g, _) = st.best();
     let mut genome = g.to_vec();
     zero_amplitude_genes(&layout, &mut genome);
     let fit = fitter.score(&genome);
     let cpg_period = fitter.cpg_period(&genome);
-    Ok(PreResult { genome, fit, history: st.history, env, names: layout.names(), cpg_period, joint_alone })
+    Ok(PreResult { genome, fit, history: st.history, env, names: layout.names(), cpg_period, joint_alone, restart_fitness, evaluations })
 }
 
 /// Plots reference against fitted CPG output, one panel per joint, over the first

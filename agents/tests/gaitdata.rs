@@ -226,9 +226,15 @@ fn preevolve_and_the_seeding_experiment_run_from_the_command_line() {
     let mapping = data.join("mapping.toml");
     let text = run(&[
         "preevolve", "--data", data.to_str().unwrap(), "--mapping", mapping.to_str().unwrap(), "--out", pre.to_str().unwrap(),
-        "--strategy", "independent", "--population", "10", "--generations", "3",
+        "--strategy", "independent", "--population", "10", "--generations", "3", "--restarts", "2",
     ]);
     assert!(text.contains("mean correlation"), "{text}");
+    // The result is the best of the restarts of the network search.
+    let fit: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(pre.join("fit.json")).unwrap()).unwrap();
+    let restarts: Vec<f64> = fit["restart_fitness"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+    assert_eq!(restarts.len(), 2);
+    let best = restarts.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+    assert_eq!(fit["fit"]["fitness"].as_f64().unwrap(), best, "{restarts:?}");
     for f in ["best.json", "fit.json", "fit.svg", "history.csv", "fitness.svg", "config.toml"] {
         assert!(pre.join(f).is_file(), "{f} missing");
     }
