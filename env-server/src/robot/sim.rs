@@ -509,12 +509,27 @@ impl SimRobot {
             .iter()
             .zip(&self.command.current)
             .chain(self.holders.iter().map(|h| &h.0).zip(&self.hold_command.current));
+        let joints = &self.model.joints;
         for (a, &target) in targets {
             match a.handle {
                 JointRef::Multibody(h) => {
                     if let Some((mb, id)) = self.world.multibody_joints.get_mut(h) {
                         if let Some(link) = mb.link_mut(id) {
                             link.joint.data.set_motor_position(JointAxis::AngX, target, servo.stiffness, 0.0);
+                            // rapier builds a limit constraint for every limited axis
+                            // every step, each a solve against the multibody's mass
+                            // matrix, though it acts only once the joint is past a limit
+                            // (and a position motor's clamp to the limits is void inside
+                            // them). So the limit is switched on exactly when the
+                            // coordinate rapier will test is outside: same physics, bit
+                            // for bit, without 18 empty solves a step.
+                            let j = &joints[a.joint];
+                            let q = link.joint.coords()[3];
+                            if q < j.lower || q > j.upper {
+                                link.joint.data.set_limits(JointAxis::AngX, [j.lower, j.upper]);
+                            } else {
+                                link.joint.data.limit_axes.remove(JointAxis::AngX.into());
+                            }
                         }
                     }
                 }
