@@ -36,13 +36,15 @@ def in_process(preset: str, steps: int) -> float:
 
 
 def client_single(conn: Connection, preset: str, steps: int):
-    """Steps per second and round-trip percentiles through the client, zero actions."""
+    """Steps per second, round-trip percentiles and the server's mean compute per step
+    (its `stats`, so without transport) of one block of client steps, zero actions."""
     spec = conn.request({"cmd": "make", "env_id": "cpggym/BioloidCPG-v0", "kwargs": {"preset": preset}})
     h = spec["env"]
     conn.request({"cmd": "reset", "env": h, "seed": 0})
     a = f32_bin(np.zeros(spec["action_space"]["shape"][0]))
     lat = []
     spin = 0.003
+    s0 = conn.request({"cmd": "stats"})
     t0 = time.perf_counter()
     for _ in range(steps):
         t = time.perf_counter()
@@ -53,9 +55,46 @@ def client_single(conn: Connection, preset: str, steps: int):
             conn.request({"cmd": "reset", "env": h})
         lat.append(time.perf_counter() - t)
     wall = time.perf_counter() - t0
+    s1 = conn.request({"cmd": "stats"})
+    server_us = (s1["compute_seconds"] - s0["compute_seconds"]) / max(1, s1["steps"] - s0["steps"]) * 1e6
     conn.request({"cmd": "close", "env": h})
     lat_us = np.array(lat) * 1e6
-    return steps / wall, float(np.percentile(lat_us, 50)), float(np.percentile(lat_us, 99))
+    return steps / wall, float(np.percentile(lat_us, 50)), float(np.percentile(lat_us, 99)), server_us
+
+
+def paired(conn: Connection, preset: str, steps: int, rounds: int) -> dict:
+    """Client against in-process in alternating blocks; the ratio is taken per round.
+
+    This VM's speed drifts by ±20 % over seconds, more than the effect measured: a
+    ratio of two medians taken apart mixes drift into it, a median of per-round ratios
+    (each pair measured within about a second) cancels most of it.
+    """
+    client_single(conn, preset, max(50, steps // 4))  # warm-up: page cache, allocator, CPU clock
+    rows = []
+    for k in range(rounds):
+        # Alternate which side goes first, so a drift within the round favours neither.
+        if k % 2 == 0:
+            c = client_single(conn, preset, steps)
+            i = in_process(preset, steps)
+        else:
+            i = in_process(preset, steps)
+            c = client_single(conn, preset, steps)
+        rows.append((c, i))
+    ratios = [c[0] / i for c, i in rows]
+    med = lambda xs: float(np.median(xs))
+    return {
+        "client_steps_per_second": med([c[0] for c, _ in rows]),
+        "in_process_steps_per_second": med([i for _, i in rows]),
+        "client_over_in_process": med(ratios),
+        "ratio_per_round": [round(r, 3) for r in ratios],
+        "step_p50_us": med([c[1] for c, _ in rows]),
+        "step_p99_us": med([c[2] for c, _ in rows]),
+        "server_compute_us": med([c[3] for c, _ in rows]),
+        "in_process_step_us": med([1e6 / i for _, i in rows]),
+        # Wall time per client step minus the server's compute: transport, wake-ups and
+        # the client's own work.
+        "overhead_us": med([1e6 / c[0] - c[3] for c, _ in rows]),
+    }
 
 
 def step_many(conn: Connection, pid: int, n: int, rounds: int):
@@ -78,21 +117,13 @@ def step_many(conn: Connection, pid: int, n: int, rounds: int):
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m cpggym.bench")
     p.add_argument("--steps", type=int, default=2000)
+    p.add_argument("--rounds", type=int, default=9, help="paired client/in-process rounds per preset")
     p.add_argument("--json", action="store_true")
     a = p.parse_args(argv)
     srv = EmbeddedServer()
     try:
         conn = Connection(srv.endpoint)
-        single = {}
-        for preset in PRESETS:
-            # Interleaved rounds, medians: this VM's speed drifts by ±20 % over seconds.
-            rounds = [(client_single(conn, preset, a.steps // 3), in_process(preset, a.steps // 3)) for _ in range(3)]
-            client_sps = float(np.median([r[0][0] for r in rounds]))
-            p50 = float(np.median([r[0][1] for r in rounds]))
-            p99 = float(np.median([r[0][2] for r in rounds]))
-            inproc_sps = float(np.median([r[1] for r in rounds]))
-            single[preset] = {"client_steps_per_second": client_sps, "in_process_steps_per_second": inproc_sps,
-                              "client_over_in_process": client_sps / inproc_sps, "step_p50_us": p50, "step_p99_us": p99}
+        single = {preset: paired(conn, preset, a.steps // a.rounds, a.rounds) for preset in PRESETS}
         many = {}
         for n in (1, 4, 16):
             sps, cores = step_many(conn, srv.proc.pid, n, max(10, a.steps // (4 * n)))
@@ -106,8 +137,10 @@ def main(argv=None) -> int:
     else:
         for preset, x in single.items():
             print(f"single env, cpg mode, {preset}: client {x['client_steps_per_second']:.0f} steps/s, in-process "
-                  f"{x['in_process_steps_per_second']:.0f} steps/s, ratio {x['client_over_in_process']:.3f}; "
-                  f"round trip p50 {x['step_p50_us']:.0f} us, p99 {x['step_p99_us']:.0f} us")
+                  f"{x['in_process_steps_per_second']:.0f} steps/s, ratio {x['client_over_in_process']:.3f} "
+                  f"(median of rounds {x['ratio_per_round']}); round trip p50 {x['step_p50_us']:.0f} us, "
+                  f"p99 {x['step_p99_us']:.0f} us, server compute {x['server_compute_us']:.0f} us/step "
+                  f"(in-process {x['in_process_step_us']:.0f}), transport and client {x['overhead_us']:.0f} us/step")
         for n, m in many.items():
             print(f"step_many x{n:<2} (bioloid8-arm): {m['env_steps_per_second']:.0f} env-steps/s, server using "
                   f"{m['server_cores_busy']:.2f} cores")

@@ -553,6 +553,9 @@ impl Server {
             ("errors", Value::from(s.errors)),
             ("steps", Value::from(s.steps)),
             ("sim_seconds", Value::from(s.sim_seconds)),
+            // Seconds spent computing requests (steps, resets, episodes): with `steps`,
+            // the server-side cost of a step, apart from transport.
+            ("compute_seconds", Value::from(s.compute_seconds)),
             ("latency_us", map(vec![("p50", Value::from(s.percentile(0.5))), ("p90", Value::from(s.percentile(0.9))), ("p99", Value::from(s.percentile(0.99)))])),
             // Simulated seconds per second of worker compute, and per second of uptime.
             ("real_time_factor", Value::from(if s.compute_seconds > 0.0 { s.sim_seconds / s.compute_seconds } else { 0.0 })),
