@@ -270,3 +270,25 @@ fn preevolve_and_the_seeding_experiment_run_from_the_command_line() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("holds an experiment with other settings"));
 }
+
+#[test]
+fn preevolution_is_reproducible_and_keeps_the_best_restart() {
+    use cpggym_agents::preevolve::{self, PreConfig, Strategy};
+    let dir = tmp("repro");
+    synth::write(&dir, &synth::SynthConfig { strides: 6, ..synth::SynthConfig::default() }).unwrap();
+    let reference = reference_of(&dir, "mapping.toml");
+    let mut cfg = PreConfig { strategy: Strategy::Independent, joint_generations: 3, polish_generations: 2, restarts: 3, ..PreConfig::default() };
+    cfg.ga.population = 8;
+    cfg.ga.generations = 3;
+    let a = preevolve::run(&cfg, &reference).unwrap();
+    let b = preevolve::run(&cfg, &reference).unwrap();
+    let bits = |g: &[f64]| g.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(&a.genome), bits(&b.genome), "same config and seed, same genome");
+    assert_eq!(a.restart_fitness.len(), 3);
+    // The result is the best of the restarts.
+    let best = a.restart_fitness.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+    assert_eq!(a.fit.fitness, best, "{:?}", a.restart_fitness);
+    let one = preevolve::run(&PreConfig { restarts: 1, ..cfg.clone() }, &reference).unwrap();
+    assert_eq!(one.joint_alone, a.joint_alone, "the per-joint stage does not depend on the restarts");
+    assert_eq!(one.restart_fitness[0], a.restart_fitness[0], "restart 0 is the single search");
+}
