@@ -96,8 +96,9 @@ pub struct PreConfig {
     pub polish_generations: usize,
     /// Independent restarts of the network search (main search and polish), the best
     /// kept. Default 4: the coupled search is multimodal, and one run's result depends
-    /// on its seed far more than on its length (measured on the shipped data: mean
-    /// correlation 0.82–0.91 over seeds, against 0.86–0.89 for runs 5× longer).
+    /// on its seed far more than on its length (measured on the shipped data with one
+    /// restart: mean correlation 0.84–0.92 over seeds 1–3; session 2 found runs 5×
+    /// longer no better).
     pub restarts: usize,
     /// CPG time run before the comparison starts (s). Default 3.
     pub transient_s: f64,
