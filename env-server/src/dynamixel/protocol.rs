@@ -289,48 +289,46 @@ impl Decoder {
 
     /// The next complete frame, a rejected frame, or `None` until more bytes arrive.
     pub fn next_packet(&mut self) -> Option<Result<Packet, DecodeError>> {
-        loop {
-            // Find a header whose ID byte is not another 0xFF.
-            let start = (0..self.buf.len().saturating_sub(1)).find(|&i| self.buf[i] == 0xFF && self.buf[i + 1] == 0xFF && self.buf.get(i + 2) != Some(&0xFF));
-            match start {
-                None => {
-                    // Keep a trailing FF (or FF FF) that may begin a header.
-                    let keep = self.buf.iter().rev().take_while(|&&b| b == 0xFF).count().min(2);
-                    let drop = self.buf.len() - keep;
-                    self.skipped += drop as u64;
-                    self.drop_front(drop);
-                    return None;
-                }
-                Some(s) => {
-                    self.skipped += s as u64;
-                    self.drop_front(s);
-                }
-            }
-            if self.buf.len() < 4 {
+        // Find a header whose ID byte is not another 0xFF.
+        let start = (0..self.buf.len().saturating_sub(1)).find(|&i| self.buf[i] == 0xFF && self.buf[i + 1] == 0xFF && self.buf.get(i + 2) != Some(&0xFF));
+        match start {
+            None => {
+                // Keep a trailing FF (or FF FF) that may begin a header.
+                let keep = self.buf.iter().rev().take_while(|&&b| b == 0xFF).count().min(2);
+                let drop = self.buf.len() - keep;
+                self.skipped += drop as u64;
+                self.drop_front(drop);
                 return None;
             }
-            let (id, len) = (self.buf[2], self.buf[3]);
-            if len < 2 {
-                self.drop_front(1);
-                self.skipped += 1;
-                return Some(Err(DecodeError::Length { id, len }));
+            Some(s) => {
+                self.skipped += s as u64;
+                self.drop_front(s);
             }
-            let total = 4 + len as usize;
-            if self.buf.len() < total {
-                return None;
-            }
-            let code = self.buf[4];
-            let params = self.buf[5..total - 1].to_vec();
-            let received = self.buf[total - 1];
-            let computed = checksum(id, len, code, &params);
-            if computed != received {
-                self.drop_front(1);
-                self.skipped += 1;
-                return Some(Err(DecodeError::Checksum { id, computed, received }));
-            }
-            self.drop_front(total);
-            return Some(Ok(Packet { id, code, params }));
         }
+        if self.buf.len() < 4 {
+            return None;
+        }
+        let (id, len) = (self.buf[2], self.buf[3]);
+        if len < 2 {
+            self.drop_front(1);
+            self.skipped += 1;
+            return Some(Err(DecodeError::Length { id, len }));
+        }
+        let total = 4 + len as usize;
+        if self.buf.len() < total {
+            return None;
+        }
+        let code = self.buf[4];
+        let params = self.buf[5..total - 1].to_vec();
+        let received = self.buf[total - 1];
+        let computed = checksum(id, len, code, &params);
+        if computed != received {
+            self.drop_front(1);
+            self.skipped += 1;
+            return Some(Err(DecodeError::Checksum { id, computed, received }));
+        }
+        self.drop_front(total);
+        Some(Ok(Packet { id, code, params }))
     }
 }
 
