@@ -1,5 +1,7 @@
 """Both registered ids pass Gymnasium's and SB3's env checkers, reset is reproducible,
 and the vectorised envs autoreset as documented."""
+import os
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -138,3 +140,63 @@ def test_embedded_server_dies_with_a_killed_client(tmp_path):
             break
         time.sleep(0.05)
     assert not os.path.exists(f"/proc/{pid}"), "the private server outlived its killed client"
+
+
+def _allowed(pid, tid=None):
+    """CPUs a thread may run on, from /proc (the main thread when tid is None)."""
+    path = f"/proc/{pid}/task/{tid or pid}/status"
+    with open(path) as f:
+        text = next(l for l in f if l.startswith("Cpus_allowed_list")).split()[1]
+    cpus = set()
+    for part in text.split(","):
+        lo, _, hi = part.partition("-")
+        cpus.update(range(int(lo), int(hi or lo) + 1))
+    return cpus
+
+
+def _threads(pid):
+    import glob
+    out = {}
+    for t in glob.glob(f"/proc/{pid}/task/*"):
+        with open(f"{t}/comm") as f:
+            out.setdefault(f.read().strip(), []).append(_allowed(pid, os.path.basename(t)))
+    return out
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_getaffinity") or len(os.sched_getaffinity(0)) < 2, reason="needs 2 CPUs")
+def test_embedded_env_shares_one_cpu_with_the_server_io_thread_and_gives_it_back():
+    before = os.sched_getaffinity(0)
+    env = gym.make("cpggym/BioloidCPG-v0", preset="bioloid8-arm")
+    inner = env.unwrapped
+    pid = inner._server.proc.pid
+    cpu = inner._server.pin_cpu
+    assert cpu in before
+    assert os.sched_getaffinity(0) == {cpu}, "the calling thread is pinned while the env is open"
+    assert _allowed(pid) == {cpu}, "the server's I/O thread shares it"
+    workers = _threads(pid)["cpggym-worker-0"] + _threads(pid)["cpggym-worker-1"]
+    assert all(w == before for w in workers), f"workers keep every CPU: {workers}"
+    assert inner._spin == 0.0, "no spinning on the server's CPU"
+    # A second env of the same thread shares the pin; the CPUs come back after the last.
+    env2 = gym.make("cpggym/BioloidCPG-v0", preset="bioloid8-arm")
+    assert env2.unwrapped._server.pin_cpu == cpu
+    assert _threads(env2.unwrapped._server.proc.pid)["cpggym-worker-0"][0] == before
+    obs, _ = env.reset(seed=1)
+    obs2, _ = env2.reset(seed=1)
+    a = np.zeros(env.action_space.shape, dtype=np.float32)
+    assert np.array_equal(env.step(a)[0], env2.step(a)[0])
+    env.close()
+    assert os.sched_getaffinity(0) == {cpu}
+    env2.close()
+    assert os.sched_getaffinity(0) == before
+
+
+def test_pinning_can_be_turned_off(monkeypatch):
+    before = os.sched_getaffinity(0)
+    env = gym.make("cpggym/BioloidCPG-v0", preset="bioloid8-arm", pin=False)
+    assert env.unwrapped._server.pin_cpu is None and os.sched_getaffinity(0) == before
+    assert env.unwrapped._spin > 0, "unpinned, the client spins for cpg-mode replies"
+    env.close()
+    monkeypatch.setenv("CPGGYM_PIN", "0")
+    env = gym.make("cpggym/BioloidCPG-v0", preset="bioloid8-arm")
+    assert env.unwrapped._server.pin_cpu is None and os.sched_getaffinity(0) == before
+    env.close()

@@ -61,6 +61,10 @@ struct ServeArgs {
     /// idle (0: always sleep). Trades a little CPU for round-trip latency.
     #[arg(long, default_value_t = 0)]
     spin_us: u64,
+    /// Run the I/O thread (and libzmq's) on this CPU, workers on all: for a client that
+    /// pins its own thread to the same CPU (the embedded Python client does).
+    #[arg(long)]
+    pin_io: Option<usize>,
     /// Backend: `sim` (rapier3d, the default) or `dynamixel` (the real robot; one
     /// client at a time).
     #[arg(long, default_value = "sim")]
@@ -90,6 +94,7 @@ fn serve(a: ServeArgs) -> anyhow::Result<()> {
         exit_with_parent: a.exit_with_parent,
         verbose: a.verbose,
         spin: std::time::Duration::from_micros(a.spin_us),
+        pin_io: a.pin_io,
         ..Default::default()
     };
     if let Some(w) = a.workers {

@@ -17,7 +17,8 @@ import time
 import numpy as np
 
 from .client import Connection, f32_bin
-from .server import EmbeddedServer, find_server
+from .env import open_server
+from .server import find_server
 
 PRESETS = ("bioloid8-arm", "bioloid18-rods4")
 
@@ -28,10 +29,13 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def in_process(preset: str, steps: int) -> float:
-    """Steps per second of the same env, zero actions, inside one process."""
+def in_process(preset: str, steps: int, cpus=None) -> float:
+    """Steps per second of the same env, zero actions, inside one process (on ``cpus``,
+    the CPUs the benchmark had before its thread was pinned)."""
+    pre = (lambda: os.sched_setaffinity(0, cpus)) if cpus else None
     out = subprocess.run([str(find_server()), "rollout", "--preset", preset, "--set", 'mode="cpg"', "--steps", str(steps),
-                          "--continue-after-done", "--zero-actions"], capture_output=True, text=True, check=True)
+                          "--continue-after-done", "--zero-actions"], capture_output=True, text=True, check=True,
+                         preexec_fn=pre)
     return json.loads(out.stdout)["steps_per_second"]
 
 
@@ -43,14 +47,16 @@ def client_single(conn: Connection, preset: str, steps: int):
     conn.request({"cmd": "reset", "env": h, "seed": 0})
     a = f32_bin(np.zeros(spec["action_space"]["shape"][0]))
     lat = []
-    spin = 0.003
+    # As CpggymEnv does: spin unless this thread shares the server's CPU.
+    spin = 0.003 if conn.pin is None else 0.0
     s0 = conn.request({"cmd": "stats"})
     t0 = time.perf_counter()
     for _ in range(steps):
         t = time.perf_counter()
         # As CpggymEnv.step does: spin a little longer than the last step took.
         r = conn.request({"cmd": "step", "env": h, "action": a, "dtype": "float32"}, spin=spin)
-        spin = min(0.02, 1.5 * (time.perf_counter() - t))
+        if spin > 0:
+            spin = min(0.02, 1.5 * (time.perf_counter() - t))
         if r["terminated"] or r["truncated"]:
             conn.request({"cmd": "reset", "env": h})
         lat.append(time.perf_counter() - t)
@@ -62,7 +68,7 @@ def client_single(conn: Connection, preset: str, steps: int):
     return steps / wall, float(np.percentile(lat_us, 50)), float(np.percentile(lat_us, 99)), server_us
 
 
-def paired(conn: Connection, preset: str, steps: int, rounds: int) -> dict:
+def paired(conn: Connection, preset: str, steps: int, rounds: int, cpus=None) -> dict:
     """Client against in-process in alternating blocks; the ratio is taken per round.
 
     This VM's speed drifts by ±20 % over seconds, more than the effect measured: a
@@ -75,9 +81,9 @@ def paired(conn: Connection, preset: str, steps: int, rounds: int) -> dict:
         # Alternate which side goes first, so a drift within the round favours neither.
         if k % 2 == 0:
             c = client_single(conn, preset, steps)
-            i = in_process(preset, steps)
+            i = in_process(preset, steps, cpus)
         else:
-            i = in_process(preset, steps)
+            i = in_process(preset, steps, cpus)
             c = client_single(conn, preset, steps)
         rows.append((c, i))
     ratios = [c[0] / i for c, i in rows]
@@ -118,23 +124,28 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m cpggym.bench")
     p.add_argument("--steps", type=int, default=2000)
     p.add_argument("--rounds", type=int, default=9, help="paired client/in-process rounds per preset")
+    p.add_argument("--no-pin", action="store_true", help="do not share one CPU between this thread and the server's "
+                   "I/O thread (the client spins instead)")
     p.add_argument("--json", action="store_true")
     a = p.parse_args(argv)
-    srv = EmbeddedServer()
+    cpus = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
+    # The client's default set-up: an embedded server, pinned unless --no-pin.
+    srv, conn = open_server(None, 120.0, None, None, False if a.no_pin else None)
     try:
-        conn = Connection(srv.endpoint)
-        single = {preset: paired(conn, preset, a.steps // a.rounds, a.rounds) for preset in PRESETS}
+        single = {preset: paired(conn, preset, a.steps // a.rounds, a.rounds, cpus) for preset in PRESETS}
         many = {}
         for n in (1, 4, 16):
             sps, cores = step_many(conn, srv.proc.pid, n, max(10, a.steps // (4 * n)))
             many[n] = {"env_steps_per_second": sps, "server_cores_busy": cores}
-        conn.close()
     finally:
+        conn.close()
         srv.stop()
-    r = {"mode": "cpg", "single": single, "step_many_bioloid8_arm": many}
+    r = {"mode": "cpg", "pinned_cpu": srv.pin_cpu, "single": single, "step_many_bioloid8_arm": many}
     if a.json:
         print(json.dumps(r, indent=1))
     else:
+        print(f"client thread and server I/O thread on CPU {srv.pin_cpu}" if srv.pin_cpu is not None
+              else "not pinned: the client spins for cpg-mode replies")
         for preset, x in single.items():
             print(f"single env, cpg mode, {preset}: client {x['client_steps_per_second']:.0f} steps/s, in-process "
                   f"{x['in_process_steps_per_second']:.0f} steps/s, ratio {x['client_over_in_process']:.3f} "

@@ -33,12 +33,17 @@ class Connection:
     """
 
     def __init__(self, endpoint: str, timeout: float = 120.0, token: Optional[str] = None,
-                 alive: Optional[Callable[[], Optional[str]]] = None, hello_timeout: float = 10.0):
+                 alive: Optional[Callable[[], Optional[str]]] = None, hello_timeout: float = 10.0,
+                 context: Optional[zmq.Context] = None, pin: Any = None):
+        """``context``, if given, is owned by the connection and terminated on close;
+        ``pin`` (a :class:`~cpggym.server.ThreadPin`) is released on close."""
         self.endpoint = endpoint
         self.timeout = float(timeout)
         self._token = token if token is not None else os.environ.get("CPGGYM_TOKEN")
         self._alive = alive
-        self._ctx = zmq.Context.instance()
+        self._own_ctx = context is not None
+        self._ctx = context if context is not None else zmq.Context.instance()
+        self.pin = pin
         self._sock: Optional[zmq.Socket] = None
         self._open()
         self.server_info = self.request({"cmd": "hello", "protocol": PROTOCOL_VERSION, "client": "cpggym-python",
@@ -98,6 +103,12 @@ class Connection:
         if self._sock is not None:
             self._sock.close(linger=0)
             self._sock = None
+        if self._own_ctx:
+            self._ctx.term()
+            self._own_ctx = False
+        if self.pin is not None:
+            self.pin.release()
+            self.pin = None
 
     def __enter__(self) -> "Connection":
         return self

@@ -8,10 +8,12 @@ import gymnasium as gym
 import numpy as np
 
 from .client import Connection, f32_bin, from_f32_bin
-from .server import EmbeddedServer
+import zmq
+
+from .server import EmbeddedServer, ThreadPin, pin_cpu_for
 
 ENV_IDS = {"gait": "cpggym/BioloidGait-v0", "cpg": "cpggym/BioloidCPG-v0"}
-_CLIENT_KWARGS = ("endpoint", "timeout", "server_path", "token")
+_CLIENT_KWARGS = ("endpoint", "timeout", "server_path", "token", "pin")
 
 
 def box_from_spec(spec: Dict[str, Any]) -> gym.spaces.Box:
@@ -25,15 +27,31 @@ def decode_info(info: Optional[Dict[str, Any]]) -> Dict[str, Any]:
     return dict(info or {})
 
 
-def open_server(endpoint: Optional[str], timeout: float, server_path: Optional[str], token: Optional[str]):
-    """A connection to `endpoint`, or to a private embedded server when it is None."""
+def open_server(endpoint: Optional[str], timeout: float, server_path: Optional[str], token: Optional[str],
+                pin: Any = None):
+    """A connection to `endpoint`, or to a private embedded server when it is None.
+
+    An embedded server's I/O thread and the calling thread share one CPU (``pin``, see
+    :func:`cpggym.server.pin_cpu_for`) until the connection closes.
+    """
     server = None
+    cpu = None
     if endpoint is None:
-        server = EmbeddedServer(server_path=server_path)
+        cpu = pin_cpu_for(pin)
+        server = EmbeddedServer(server_path=server_path, pin_cpu=cpu)
         endpoint = server.endpoint
+    thread_pin = None
     try:
-        conn = Connection(endpoint, timeout=timeout, token=token, alive=server.dead if server else None)
+        if cpu is not None:
+            # After the server started (a child inherits its parent's pin whole), and
+            # before the context, whose I/O thread inherits it.
+            thread_pin = ThreadPin(cpu)
+            conn = Connection(endpoint, timeout=timeout, token=token, alive=server.dead, context=zmq.Context(), pin=thread_pin)
+        else:
+            conn = Connection(endpoint, timeout=timeout, token=token, alive=server.dead if server else None)
     except Exception:
+        if thread_pin is not None:
+            thread_pin.release()
         if server is not None:
             server.stop()
         raise
@@ -48,20 +66,22 @@ class CpggymEnv(gym.Env):
     are the environment's config keys, e.g. ``dof``, ``support``, ``fitness``,
     ``genome``, ``input_model``, ``tonic``, ``episode_seconds``, ``control_hz``,
     ``servo``, ``friction``, or ``preset``. ``endpoint`` connects to a running server;
-    without it a private one is started and stopped on :meth:`close`.
+    without it a private one is started and stopped on :meth:`close`, and (Linux) this
+    thread shares one CPU with that server's I/O thread while the env is open: ``pin``
+    is None (auto, ``CPGGYM_PIN=0`` disables), False, or a CPU number.
     """
 
     metadata = {"render_modes": []}
 
     def __init__(self, mode: str = "cpg", endpoint: Optional[str] = None, timeout: float = 120.0,
                  server_path: Optional[str] = None, token: Optional[str] = None, render_mode: Optional[str] = None,
-                 **kwargs: Any):
+                 pin: Any = None, **kwargs: Any):
         if mode not in ENV_IDS:
             raise ValueError(f"mode must be one of {sorted(ENV_IDS)}, got {mode!r}")
         if render_mode is not None:
             raise ValueError("cpggym envs do not render; use `cpggym-ga replay --csv` for trajectories")
         self.render_mode = None
-        self._server, self._conn = open_server(endpoint, timeout, server_path, token)
+        self._server, self._conn = open_server(endpoint, timeout, server_path, token, pin)
         self.endpoint = self._conn.endpoint
         try:
             spec = self._conn.request({"cmd": "make", "env_id": ENV_IDS[mode], "kwargs": kwargs})
@@ -78,9 +98,11 @@ class CpggymEnv(gym.Env):
         self.observation_space = box_from_spec(spec["observation_space"])
         self.action_space = box_from_spec(spec["action_space"])
         self._n_act = int(np.prod(self.action_space.shape))
-        # A cpg-mode step answers in about a millisecond: worth spinning for. A gait-mode
-        # step is a whole episode: sleep.
-        self._spin = 0.003 if self.mode == "cpg" else 0.0
+        # A cpg-mode step answers in about a millisecond: worth spinning for, unless this
+        # thread shares its CPU with the server's (the spin would take it from the
+        # physics; a hand-off on one CPU is quick anyway). A gait-mode step is a whole
+        # episode: sleep.
+        self._spin = 0.003 if self.mode == "cpg" and self._conn.pin is None else 0.0
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[Dict[str, Any]] = None
               ) -> Tuple[np.ndarray, Dict[str, Any]]:
@@ -95,7 +117,7 @@ class CpggymEnv(gym.Env):
         t0 = time.perf_counter()
         r = self._conn.request({"cmd": "step", "env": self._handle, "action": f32_bin(a), "dtype": "float32"},
                                spin=self._spin)
-        if self.mode == "cpg":
+        if self._spin > 0:
             # Spin for a little longer than the last step took (capped): the reply is
             # then almost always caught awake.
             self._spin = min(0.02, 1.5 * (time.perf_counter() - t0))

@@ -13,6 +13,9 @@ The binary is looked for, in order:
 The server runs on a private ``ipc://`` endpoint, is told to exit when this process
 does (``--exit-with-parent``, and the kernel's parent-death signal on Linux), and is
 stopped by :meth:`EmbeddedServer.stop`, on ``close()`` and at interpreter exit.
+
+On Linux the client's thread and the server's I/O thread are put on one CPU while the
+env is open (see :func:`pin_cpu_for`; ``CPGGYM_PIN=0`` turns it off).
 """
 from __future__ import annotations
 
@@ -23,10 +26,11 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 import weakref
 from pathlib import Path
-from typing import List, Optional
+from typing import Any, List, Optional
 
 from .errors import CpggymError, ServerUnavailable
 
@@ -87,20 +91,124 @@ def _set_pdeathsig() -> None:  # pragma: no cover - runs in the child
         pass
 
 
+def current_cpu() -> Optional[int]:
+    """The CPU the calling thread last ran on (Linux), or None."""
+    try:
+        with open("/proc/thread-self/stat") as f:
+            return int(f.read().rsplit(")", 1)[1].split()[36])  # field 39, `processor`
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def pin_cpu_for(pin: Any = None) -> Optional[int]:
+    """The CPU to co-locate the calling thread and an embedded server's I/O thread on.
+
+    ``pin`` is None (auto: the ``CPGGYM_PIN`` environment variable, ``0`` to disable,
+    or a CPU number; else the CPU this thread is on), False (no pinning) or a CPU
+    number. Measured on a 2-vCPU VM, 8-DoF cpg-mode steps through the client against
+    in-process, interleaved: 0.89–0.93× pinned, 0.83–0.90× with the client spinning
+    instead, and a whole CPU left free (docs/benchmarks.md).
+    """
+    if not hasattr(os, "sched_setaffinity"):
+        return None
+    if pin is not False and ThreadPin.held_cpu() is not None:
+        return ThreadPin.held_cpu()  # another env of this thread already chose
+    if pin is None:
+        env = os.environ.get("CPGGYM_PIN", "").strip()
+        if env in ("0", "false", "no", "off"):
+            return None
+        pin = int(env) if env.isdigit() else True
+    if pin is False:
+        return None
+    allowed = os.sched_getaffinity(0)
+    if len(allowed) < 2:
+        return None  # nothing to gain, and the workers would share the one CPU anyway
+    if pin is True:
+        cpu = current_cpu()
+        return cpu if cpu in allowed else min(allowed)
+    if int(pin) not in allowed:
+        raise ValueError(f"cannot pin to CPU {pin}: this thread may use {sorted(allowed)}")
+    return int(pin)
+
+
+_held = threading.local()  # per thread: [cpu, depth, saved affinity] of its cpggym pins
+
+
+class ThreadPin:
+    """Restricts the calling thread to one CPU until :meth:`release`.
+
+    Pins nest: a second env opened by a pinned thread shares its CPU, and the thread
+    gets its CPUs back when the last one closes. Threads the pinned thread creates
+    meanwhile inherit the restriction (libzmq's I/O thread for a context created now,
+    which is the point; but also, say, a torch pool started now).
+    """
+
+    def __init__(self, cpu: int):
+        held = getattr(_held, "pin", None)
+        if held is not None and held[0] != cpu:
+            raise ValueError(f"this thread is pinned to CPU {held[0]} by another cpggym env, not {cpu}")
+        if held is None:
+            held = [cpu, 0, os.sched_getaffinity(0)]
+            os.sched_setaffinity(0, {cpu})
+            _held.pin = held
+        held[1] += 1
+        self.cpu = cpu
+        self._thread = threading.get_ident()
+        self._released = False
+
+    @staticmethod
+    def held_cpu() -> Optional[int]:
+        """The CPU the calling thread is pinned to by a cpggym env, if any."""
+        held = getattr(_held, "pin", None)
+        return held[0] if held is not None else None
+
+    def release(self) -> None:
+        """Gives the thread its CPUs back once its last pin is released (only from the
+        thread that pinned; from another, e.g. a garbage collector's, it does nothing)."""
+        if self._released or threading.get_ident() != self._thread:
+            return
+        self._released = True
+        held = getattr(_held, "pin", None)
+        if held is None:
+            return
+        held[1] -= 1
+        if held[1] == 0:
+            _held.pin = None
+            try:
+                os.sched_setaffinity(0, held[2])
+            except OSError:
+                pass
+
+
 class EmbeddedServer:
-    """A private cpggym-server child process on an ipc:// endpoint."""
+    """A private cpggym-server child process on an ipc:// endpoint.
+
+    With ``pin_cpu`` its I/O thread runs on that CPU (its workers on all); start it
+    before pinning the calling thread, or the child inherits the pin whole.
+    """
 
     def __init__(self, server_path: Optional[str] = None, startup_timeout: float = 30.0,
-                 extra_args: Optional[List[str]] = None):
+                 extra_args: Optional[List[str]] = None, pin_cpu: Optional[int] = None):
         self.binary = find_server(server_path)
+        self.pin_cpu = pin_cpu
         self._dir = tempfile.mkdtemp(prefix="cpggym-")
         self.endpoint = f"ipc://{self._dir}/server.sock"
         ready = Path(self._dir) / "ready"
         self._log = open(Path(self._dir) / "server.log", "w+b")
         args = [str(self.binary), "serve", "--bind", self.endpoint, "--exit-with-parent", str(os.getpid()),
-                "--ready-file", str(ready)] + list(extra_args or [])
+                "--ready-file", str(ready)] + (["--pin-io", str(pin_cpu)] if pin_cpu is not None else []) \
+            + list(extra_args or [])
+        held = getattr(_held, "pin", None)
+        full = held[2] if held is not None else None
+
+        def preexec() -> None:
+            _set_pdeathsig()
+            if full is not None:
+                # Started by a pinned thread: the server gets every CPU; --pin-io places its I/O thread.
+                os.sched_setaffinity(0, full)
+
         self.proc = subprocess.Popen(args, stdin=subprocess.DEVNULL, stdout=self._log, stderr=self._log,
-                                     preexec_fn=_set_pdeathsig if sys.platform.startswith("linux") else None)
+                                     preexec_fn=preexec if sys.platform.startswith("linux") else None)
         _live.add(self)
         deadline = time.monotonic() + startup_timeout
         while not ready.exists():

@@ -8,6 +8,7 @@
 //! The binding is libzmq (`zmq` crate) for its message-size limit, high-water marks
 //! and robustness against malformed frames: see docs/protocol.md.
 
+pub mod affinity;
 pub mod protocol;
 pub mod stats;
 
@@ -55,6 +56,10 @@ pub struct ServerConfig {
     /// Stop serving when this becomes true (a Ctrl-C handler sets it), dropping every
     /// env: a real robot's torque goes off. Default none.
     pub stop: Option<Arc<std::sync::atomic::AtomicBool>>,
+    /// Run the I/O thread (which steps cpg-mode envs inline) and libzmq's I/O thread on
+    /// this CPU; workers keep every CPU the process may use. The embedding Python
+    /// client pins its own thread to the same CPU (see [`affinity`]). Default none.
+    pub pin_io: Option<usize>,
 }
 
 impl Default for ServerConfig {
@@ -72,6 +77,7 @@ impl Default for ServerConfig {
             spin: Duration::ZERO,
             robot: None,
             stop: None,
+            pin_io: None,
         }
     }
 }
@@ -144,6 +150,17 @@ impl Server {
         if !is_local_endpoint(&cfg.bind) && cfg.token.is_none() {
             anyhow::bail!("refusing to bind {} without an access credential: pass --token (clients then send it in hello)", cfg.bind);
         }
+        // Pinned before the first socket: libzmq starts its I/O thread then, and a new
+        // thread inherits its creator's affinity. Workers get the original set back.
+        let all_cpus = affinity::CpuSet::of_current_thread().map_err(|e| anyhow::anyhow!("reading the CPU affinity: {e}"))?;
+        if let Some(cpu) = cfg.pin_io {
+            if !all_cpus.cpus().contains(&cpu) {
+                anyhow::bail!("--pin-io {cpu}: this process may only use CPUs {:?}", all_cpus.cpus());
+            }
+            affinity::CpuSet::single(cpu)
+                .and_then(|set| set.apply_to_current_thread())
+                .map_err(|e| anyhow::anyhow!("pinning the I/O thread to CPU {cpu}: {e}"))?;
+        }
         let ctx = zmq::Context::new();
         let router = ctx.socket(zmq::ROUTER).map_err(|e| sock_err("ROUTER socket", e))?;
         router.set_maxmsgsize(cfg.max_message_bytes).map_err(|e| sock_err("ZMQ_MAXMSGSIZE", e))?;
@@ -159,8 +176,19 @@ impl Server {
             let push = ctx.socket(zmq::PUSH).map_err(|e| sock_err("PUSH socket", e))?;
             push.connect(DONE_ENDPOINT).map_err(|e| sock_err("inproc connect", e))?;
             let rx: Receiver<Job> = rx.clone();
+            let cpus = all_cpus.clone();
+            let pinned = cfg.pin_io.is_some();
             workers.push(
-                std::thread::Builder::new().name(format!("cpggym-worker-{i}")).spawn(move || worker(rx, push)).map_err(anyhow::Error::from)?,
+                std::thread::Builder::new()
+                    .name(format!("cpggym-worker-{i}"))
+                    .spawn(move || {
+                        if pinned {
+                            // Best effort: a worker left on the I/O thread's CPU is slower, not wrong.
+                            let _ = cpus.apply_to_current_thread();
+                        }
+                        worker(rx, push)
+                    })
+                    .map_err(anyhow::Error::from)?,
             );
         }
         Ok(Self {
