@@ -1,6 +1,7 @@
 """Client-side benchmark: round trips, client vs in-process steps/s, step_many scaling.
 
-    python -m cpggym.bench [--steps 2000] [--json]
+    python -m cpggym.bench [--steps 2000] [--rounds 9] [--no-pin] [--json]
+    python -m cpggym.bench --ab --rounds 40 --steps 6000   # pinned against spinning clients
 
 Everything is measured side by side in one run on one machine: the in-process figure
 comes from ``cpggym-server rollout`` with the same config, actions drawn the same way,
@@ -103,6 +104,51 @@ def paired(conn: Connection, preset: str, steps: int, rounds: int, cpus=None) ->
     }
 
 
+def pinned_against_spinning(preset: str, steps: int, rounds: int, cpus) -> dict:
+    """Both client set-ups in one process, in turn with the in-process run each round:
+    a private server sharing this thread's CPU (the default), and one the client spins
+    for (``pin=False``). Median of the per-round ratios to in-process."""
+    pinned_srv, pinned = open_server(None, 120.0, None, None)
+    pin_cpu = pinned_srv.pin_cpu
+    os.sched_setaffinity(0, cpus)  # unpinned while the other server starts and steps
+    spin_srv, spinning = open_server(None, 120.0, None, None, False)
+    try:
+        def make(conn):
+            spec = conn.request({"cmd": "make", "env_id": "cpggym/BioloidCPG-v0",
+                                 "kwargs": {"preset": preset, "episode_seconds": 3600.0}})
+            conn.request({"cmd": "reset", "env": spec["env"], "seed": 0})
+            return spec["env"], f32_bin(np.zeros(spec["action_space"]["shape"][0]))
+
+        def block(conn, h, a, spin):
+            s, t0 = (0.003 if spin else 0.0), time.perf_counter()
+            for _ in range(steps):
+                t = time.perf_counter()
+                conn.request({"cmd": "step", "env": h, "action": a, "dtype": "float32"}, spin=s)
+                if spin:
+                    s = min(0.02, 1.5 * (time.perf_counter() - t))
+            return steps / (time.perf_counter() - t0)
+
+        hp, ap = make(pinned)
+        hs, as_ = make(spinning)
+        rp, rs = [], []
+        for _ in range(rounds):
+            os.sched_setaffinity(0, {pin_cpu})
+            p = block(pinned, hp, ap, False)
+            os.sched_setaffinity(0, cpus)
+            u = block(spinning, hs, as_, True)
+            i = in_process(preset, steps, cpus)
+            rp.append(p / i)
+            rs.append(u / i)
+        return {"pinned_cpu": pin_cpu, "pinned_over_in_process": float(np.median(rp)),
+                "spinning_over_in_process": float(np.median(rs)), "rounds": rounds, "steps_per_block": steps}
+    finally:
+        os.sched_setaffinity(0, {pin_cpu})  # the pin's owner gives the CPUs back on close
+        pinned.close()
+        spinning.close()
+        pinned_srv.stop()
+        spin_srv.stop()
+
+
 def step_many(conn: Connection, pid: int, n: int, rounds: int):
     """Env-steps per second of one step_many over n envs, and the server's busy cores."""
     hs = [conn.request({"cmd": "make", "env_id": "cpggym/BioloidCPG-v0", "kwargs": {"preset": "bioloid8-arm"}})["env"]
@@ -126,9 +172,22 @@ def main(argv=None) -> int:
     p.add_argument("--rounds", type=int, default=9, help="paired client/in-process rounds per preset")
     p.add_argument("--no-pin", action="store_true", help="do not share one CPU between this thread and the server's "
                    "I/O thread (the client spins instead)")
+    p.add_argument("--ab", action="store_true", help="only compare pinned and spinning clients, interleaved in "
+                   "one process (--rounds rounds of --steps/--rounds steps per preset)")
     p.add_argument("--json", action="store_true")
     a = p.parse_args(argv)
     cpus = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
+    if a.ab:
+        if cpus is None or len(cpus) < 2:
+            p.error("--ab needs Linux and at least 2 CPUs")
+        r = {preset: pinned_against_spinning(preset, max(10, a.steps // a.rounds), a.rounds, cpus) for preset in PRESETS}
+        if a.json:
+            print(json.dumps(r, indent=1))
+        for preset, x in r.items():
+            print(f"{preset}: pinned {x['pinned_over_in_process']:.3f}x in-process, spinning "
+                  f"{x['spinning_over_in_process']:.3f}x (median of {x['rounds']} interleaved rounds of "
+                  f"{x['steps_per_block']} steps)")
+        return 0
     # The client's default set-up: an embedded server, pinned unless --no-pin.
     srv, conn = open_server(None, 120.0, None, None, False if a.no_pin else None)
     try:
