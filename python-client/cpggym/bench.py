@@ -183,6 +183,7 @@ def main(argv=None) -> int:
         r = {preset: pinned_against_spinning(preset, max(10, a.steps // a.rounds), a.rounds, cpus) for preset in PRESETS}
         if a.json:
             print(json.dumps(r, indent=1))
+            return 0
         for preset, x in r.items():
             print(f"{preset}: pinned {x['pinned_over_in_process']:.3f}x in-process, spinning "
                   f"{x['spinning_over_in_process']:.3f}x (median of {x['rounds']} interleaved rounds of "
