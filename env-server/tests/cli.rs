@@ -86,3 +86,12 @@ fn sim_bench_prints_json_figures() {
     assert!(v["cpg_steps_per_second"].as_f64().unwrap() > 1000.0);
     assert!(v["parallel"]["aggregate_sim_per_wall"].as_f64().unwrap() > 0.0);
 }
+
+#[test]
+#[cfg(target_os = "linux")]
+fn pinning_the_io_thread_to_a_cpu_it_may_not_use_is_a_clear_error() {
+    let out = server().args(["serve", "--bind", "ipc:///tmp/cpggym-pin-test.sock", "--pin-io", "4000"]).output().unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--pin-io 4000") && err.contains("may only use CPUs"), "{err}");
+}

@@ -10,15 +10,57 @@
 //! CPU.
 
 /// A set of CPUs, as `sched_getaffinity` reports it.
+#[cfg(target_os = "linux")]
 #[derive(Clone)]
 pub struct CpuSet(libc::cpu_set_t);
 
+/// A set of CPUs (thread affinity is only supported on Linux).
+#[cfg(not(target_os = "linux"))]
+#[derive(Clone, Debug)]
+pub struct CpuSet;
+
+#[cfg(not(target_os = "linux"))]
+impl CpuSet {
+    fn unsupported<T>() -> std::io::Result<T> {
+        Err(std::io::Error::new(std::io::ErrorKind::Unsupported, "thread affinity is only supported on Linux"))
+    }
+    /// Unsupported here.
+    pub fn of_current_thread() -> std::io::Result<Self> {
+        Self::unsupported()
+    }
+    /// Unsupported here.
+    pub fn single(_cpu: usize) -> std::io::Result<Self> {
+        Self::unsupported()
+    }
+    /// Empty here.
+    pub fn cpus(&self) -> Vec<usize> {
+        Vec::new()
+    }
+    /// Unsupported here.
+    pub fn apply_to_current_thread(&self) -> std::io::Result<()> {
+        Self::unsupported()
+    }
+}
+
+/// Pins the calling thread (and the threads it creates afterwards) to `cpu`, which
+/// must be one it may use; returns the set it had.
+pub fn pin_current_thread(cpu: usize) -> std::io::Result<CpuSet> {
+    let all = CpuSet::of_current_thread()?;
+    if !all.cpus().contains(&cpu) {
+        return Err(std::io::Error::new(std::io::ErrorKind::InvalidInput, format!("this process may only use CPUs {:?}", all.cpus())));
+    }
+    CpuSet::single(cpu)?.apply_to_current_thread()?;
+    Ok(all)
+}
+
+#[cfg(target_os = "linux")]
 impl std::fmt::Debug for CpuSet {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_list().entries(self.cpus()).finish()
     }
 }
 
+#[cfg(target_os = "linux")]
 impl CpuSet {
     /// The CPUs the calling thread may run on.
     pub fn of_current_thread() -> std::io::Result<Self> {

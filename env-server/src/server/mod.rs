@@ -152,15 +152,10 @@ impl Server {
         }
         // Pinned before the first socket: libzmq starts its I/O thread then, and a new
         // thread inherits its creator's affinity. Workers get the original set back.
-        let all_cpus = affinity::CpuSet::of_current_thread().map_err(|e| anyhow::anyhow!("reading the CPU affinity: {e}"))?;
-        if let Some(cpu) = cfg.pin_io {
-            if !all_cpus.cpus().contains(&cpu) {
-                anyhow::bail!("--pin-io {cpu}: this process may only use CPUs {:?}", all_cpus.cpus());
-            }
-            affinity::CpuSet::single(cpu)
-                .and_then(|set| set.apply_to_current_thread())
-                .map_err(|e| anyhow::anyhow!("pinning the I/O thread to CPU {cpu}: {e}"))?;
-        }
+        let all_cpus = match cfg.pin_io {
+            Some(cpu) => Some(affinity::pin_current_thread(cpu).map_err(|e| anyhow::anyhow!("--pin-io {cpu}: {e}"))?),
+            None => None,
+        };
         let ctx = zmq::Context::new();
         let router = ctx.socket(zmq::ROUTER).map_err(|e| sock_err("ROUTER socket", e))?;
         router.set_maxmsgsize(cfg.max_message_bytes).map_err(|e| sock_err("ZMQ_MAXMSGSIZE", e))?;
@@ -177,12 +172,11 @@ impl Server {
             push.connect(DONE_ENDPOINT).map_err(|e| sock_err("inproc connect", e))?;
             let rx: Receiver<Job> = rx.clone();
             let cpus = all_cpus.clone();
-            let pinned = cfg.pin_io.is_some();
             workers.push(
                 std::thread::Builder::new()
                     .name(format!("cpggym-worker-{i}"))
                     .spawn(move || {
-                        if pinned {
+                        if let Some(cpus) = cpus {
                             // Best effort: a worker left on the I/O thread's CPU is slower, not wrong.
                             let _ = cpus.apply_to_current_thread();
                         }
