@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 
-from .client import Connection, f32_bin
+from .client import FIRST_SPIN, Connection, f32_bin, next_spin
 from .env import open_server
 from .server import find_server
 
@@ -49,15 +49,14 @@ def client_single(conn: Connection, preset: str, steps: int):
     a = f32_bin(np.zeros(spec["action_space"]["shape"][0]))
     lat = []
     # As CpggymEnv does: spin unless this thread shares the server's CPU.
-    spin = 0.003 if conn.pin is None else 0.0
+    spin = FIRST_SPIN if conn.pin is None else 0.0
     s0 = conn.request({"cmd": "stats"})
     t0 = time.perf_counter()
     for _ in range(steps):
         t = time.perf_counter()
-        # As CpggymEnv.step does: spin a little longer than the last step took.
         r = conn.request({"cmd": "step", "env": h, "action": a, "dtype": "float32"}, spin=spin)
         if spin > 0:
-            spin = min(0.02, 1.5 * (time.perf_counter() - t))
+            spin = next_spin(time.perf_counter() - t)
         if r["terminated"] or r["truncated"]:
             conn.request({"cmd": "reset", "env": h})
         lat.append(time.perf_counter() - t)
@@ -108,8 +107,12 @@ def pinned_against_spinning(preset: str, steps: int, rounds: int, cpus) -> dict:
     """Both client set-ups in one process, in turn with the in-process run each round:
     a private server sharing this thread's CPU (the default), and one the client spins
     for (``pin=False``). Median of the per-round ratios to in-process."""
-    pinned_srv, pinned = open_server(None, 120.0, None, None)
+    pinned_srv, pinned = open_server(None, 120.0, None, None, True)
     pin_cpu = pinned_srv.pin_cpu
+    if pin_cpu is None:
+        pinned.close()
+        pinned_srv.stop()
+        raise SystemExit("--ab: the client could not pin (no sched_setaffinity, or this thread may use one CPU only)")
     os.sched_setaffinity(0, cpus)  # unpinned while the other server starts and steps
     spin_srv, spinning = open_server(None, 120.0, None, None, False)
     try:
@@ -120,12 +123,12 @@ def pinned_against_spinning(preset: str, steps: int, rounds: int, cpus) -> dict:
             return spec["env"], f32_bin(np.zeros(spec["action_space"]["shape"][0]))
 
         def block(conn, h, a, spin):
-            s, t0 = (0.003 if spin else 0.0), time.perf_counter()
+            s, t0 = (FIRST_SPIN if spin else 0.0), time.perf_counter()
             for _ in range(steps):
                 t = time.perf_counter()
                 conn.request({"cmd": "step", "env": h, "action": a, "dtype": "float32"}, spin=s)
                 if spin:
-                    s = min(0.02, 1.5 * (time.perf_counter() - t))
+                    s = next_spin(time.perf_counter() - t)
             return steps / (time.perf_counter() - t0)
 
         hp, ap = make(pinned)

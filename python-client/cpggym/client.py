@@ -24,6 +24,19 @@ def from_f32_bin(b: bytes) -> np.ndarray:
     return np.frombuffer(b, dtype="<f4").astype(np.float32, copy=True)
 
 
+# A cpg-mode reply comes within about a millisecond: the client spins (polls without
+# sleeping) for a little longer than the last round trip took, capped, because a thread
+# that sleeps takes hundreds of µs to wake on a VM. Not when it shares the server's CPU:
+# the spin would take that CPU from the physics.
+FIRST_SPIN = 0.003
+MAX_SPIN = 0.02
+
+
+def next_spin(last_round_trip: float) -> float:
+    """Seconds to spin for the next cpg-mode reply, after one took ``last_round_trip``."""
+    return min(MAX_SPIN, 1.5 * last_round_trip)
+
+
 class Connection:
     """One client session on a server.
 

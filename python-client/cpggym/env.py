@@ -6,10 +6,9 @@ from typing import Any, Dict, Optional, Tuple
 
 import gymnasium as gym
 import numpy as np
-
-from .client import Connection, f32_bin, from_f32_bin
 import zmq
 
+from .client import FIRST_SPIN, Connection, f32_bin, from_f32_bin, next_spin
 from .server import EmbeddedServer, ThreadPin, pin_cpu_for
 
 ENV_IDS = {"gait": "cpggym/BioloidGait-v0", "cpg": "cpggym/BioloidCPG-v0"}
@@ -98,11 +97,9 @@ class CpggymEnv(gym.Env):
         self.observation_space = box_from_spec(spec["observation_space"])
         self.action_space = box_from_spec(spec["action_space"])
         self._n_act = int(np.prod(self.action_space.shape))
-        # A cpg-mode step answers in about a millisecond: worth spinning for, unless this
-        # thread shares its CPU with the server's (the spin would take it from the
-        # physics; a hand-off on one CPU is quick anyway). A gait-mode step is a whole
-        # episode: sleep.
-        self._spin = 0.003 if self.mode == "cpg" and self._conn.pin is None else 0.0
+        # Spin for cpg-mode replies (see cpggym.client.next_spin) unless this thread
+        # shares the server's CPU. A gait-mode step is a whole episode: sleep.
+        self._spin = FIRST_SPIN if self.mode == "cpg" and self._conn.pin is None else 0.0
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[Dict[str, Any]] = None
               ) -> Tuple[np.ndarray, Dict[str, Any]]:
@@ -118,9 +115,7 @@ class CpggymEnv(gym.Env):
         r = self._conn.request({"cmd": "step", "env": self._handle, "action": f32_bin(a), "dtype": "float32"},
                                spin=self._spin)
         if self._spin > 0:
-            # Spin for a little longer than the last step took (capped): the reply is
-            # then almost always caught awake.
-            self._spin = min(0.02, 1.5 * (time.perf_counter() - t0))
+            self._spin = next_spin(time.perf_counter() - t0)
         return from_f32_bin(r["obs"]), float(r["reward"]), bool(r["terminated"]), bool(r["truncated"]), decode_info(r["info"])
 
     def _shutdown(self) -> None:
