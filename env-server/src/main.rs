@@ -65,6 +65,11 @@ struct ServeArgs {
     /// pins its own thread to the same CPU (the embedded Python client does).
     #[arg(long)]
     pin_io: Option<usize>,
+    /// Also serve the starting client's session over two inherited pipe descriptors,
+    /// READ,WRITE (requests in, replies out; length-prefixed MessagePack, see
+    /// docs/protocol.md). Unix only; the embedded Python client uses it.
+    #[arg(long, value_name = "READ,WRITE", value_parser = parse_fd_pair)]
+    owner_pipe: Option<(i32, i32)>,
     /// Backend: `sim` (rapier3d, the default) or `dynamixel` (the real robot; one
     /// client at a time).
     #[arg(long, default_value = "sim")]
@@ -81,6 +86,12 @@ struct ServeArgs {
     dxl_config: Option<std::path::PathBuf>,
 }
 
+fn parse_fd_pair(s: &str) -> Result<(i32, i32), String> {
+    let (r, w) = s.split_once(',').ok_or_else(|| format!("expected READ,WRITE descriptor numbers, got {s:?}"))?;
+    let num = |x: &str| x.trim().parse::<i32>().ok().filter(|n| *n >= 0).ok_or_else(|| format!("{x:?} is not a descriptor number"));
+    Ok((num(r)?, num(w)?))
+}
+
 fn serve(a: ServeArgs) -> anyhow::Result<()> {
     use anyhow::Context;
     if !(a.idle_timeout.is_finite() && a.idle_timeout > 0.0) {
@@ -95,6 +106,7 @@ fn serve(a: ServeArgs) -> anyhow::Result<()> {
         verbose: a.verbose,
         spin: std::time::Duration::from_micros(a.spin_us),
         pin_io: a.pin_io,
+        owner_pipe: a.owner_pipe,
         ..Default::default()
     };
     if let Some(w) = a.workers {

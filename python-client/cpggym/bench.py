@@ -1,7 +1,7 @@
 """Client-side benchmark: round trips, client vs in-process steps/s, step_many scaling.
 
     python -m cpggym.bench [--steps 2000] [--rounds 9] [--no-pin] [--json]
-    python -m cpggym.bench --ab --rounds 40 --steps 6000   # pinned against spinning clients
+    python -m cpggym.bench --ab --rounds 40 --steps 6000   # the client's links side by side
 
 Everything is measured side by side in one run on one machine: the in-process figure
 comes from ``cpggym-server rollout`` with the same config, actions drawn the same way,
@@ -17,8 +17,8 @@ import time
 
 import numpy as np
 
-from .client import FIRST_SPIN, Connection, f32_bin, next_spin
-from .env import open_server
+from .client import FIRST_SPIN, Connection, PipeConnection, f32_bin, from_f32_bin, next_spin
+from .env import decode_info, open_server
 from .server import find_server
 
 PRESETS = ("bioloid8-arm", "bioloid18-rods4")
@@ -55,6 +55,7 @@ def client_single(conn: Connection, preset: str, steps: int):
     for _ in range(steps):
         t = time.perf_counter()
         r = conn.request({"cmd": "step", "env": h, "action": a, "dtype": "float32"}, spin=spin)
+        from_f32_bin(r["obs"]), decode_info(r["info"])  # what CpggymEnv.step does with a reply
         if spin > 0:
             spin = next_spin(time.perf_counter() - t)
         if r["terminated"] or r["truncated"]:
@@ -103,19 +104,23 @@ def paired(conn: Connection, preset: str, steps: int, rounds: int, cpus=None) ->
     }
 
 
-def pinned_against_spinning(preset: str, steps: int, rounds: int, cpus) -> dict:
-    """Both client set-ups in one process, in turn with the in-process run each round:
-    a private server sharing this thread's CPU (the default), and one the client spins
-    for (``pin=False``). Median of the per-round ratios to in-process."""
-    pinned_srv, pinned = open_server(None, 120.0, None, None, True)
-    pin_cpu = pinned_srv.pin_cpu
-    if pin_cpu is None:
-        pinned.close()
-        pinned_srv.stop()
-        raise SystemExit("--ab: the client could not pin (no sched_setaffinity, or this thread may use one CPU only)")
-    os.sched_setaffinity(0, cpus)  # unpinned while the other server starts and steps
-    spin_srv, spinning = open_server(None, 120.0, None, None, False)
+# The embedded client's links to its private server: (name, pin, transport).
+LINKS = (("pipe, pinned", True, "pipe"), ("zmq, pinned", True, "zmq"), ("zmq, spinning", False, "zmq"))
+
+
+def compare_links(preset: str, steps: int, rounds: int, cpus) -> dict:
+    """Every link in :data:`LINKS` in one process, in turn with the in-process run each
+    round; the figure per link is the median of its per-round ratios to in-process.
+    A pinned link's blocks run on its CPU, a spinning one's on every CPU."""
+    opened = []
     try:
+        for name, pin, transport in LINKS:
+            os.sched_setaffinity(0, cpus)  # a server starts from the full set; the pins nest
+            srv, conn = open_server(None, 120.0, None, None, pin, transport)
+            opened.append((name, srv, conn))
+            if pin and srv.pin_cpu is None:
+                raise SystemExit("--ab: the client could not pin (no sched_setaffinity, or this thread may use one CPU only)")
+
         def make(conn):
             spec = conn.request({"cmd": "make", "env_id": "cpggym/BioloidCPG-v0",
                                  "kwargs": {"preset": preset, "episode_seconds": 3600.0}})
@@ -126,30 +131,38 @@ def pinned_against_spinning(preset: str, steps: int, rounds: int, cpus) -> dict:
             s, t0 = (FIRST_SPIN if spin else 0.0), time.perf_counter()
             for _ in range(steps):
                 t = time.perf_counter()
-                conn.request({"cmd": "step", "env": h, "action": a, "dtype": "float32"}, spin=s)
+                r = conn.request({"cmd": "step", "env": h, "action": a, "dtype": "float32"}, spin=s)
+                from_f32_bin(r["obs"]), decode_info(r["info"])  # what CpggymEnv.step does with a reply
                 if spin:
                     s = next_spin(time.perf_counter() - t)
             return steps / (time.perf_counter() - t0)
 
-        hp, ap = make(pinned)
-        hs, as_ = make(spinning)
-        rp, rs = [], []
+        envs = [make(conn) for _, _, conn in opened]
+        ratios = {name: [] for name, _, _ in opened}
+        # The blocks of a round run in a shuffled order (seeded: the same every run), so
+        # that no link always follows the in-process run or another link.
+        order = np.random.default_rng(0)
         for _ in range(rounds):
-            os.sched_setaffinity(0, {pin_cpu})
-            p = block(pinned, hp, ap, False)
-            os.sched_setaffinity(0, cpus)
-            u = block(spinning, hs, as_, True)
-            i = in_process(preset, steps, cpus)
-            rp.append(p / i)
-            rs.append(u / i)
-        return {"pinned_cpu": pin_cpu, "pinned_over_in_process": float(np.median(rp)),
-                "spinning_over_in_process": float(np.median(rs)), "rounds": rounds, "steps_per_block": steps}
+            speed, inproc = {}, None
+            for k in order.permutation(len(opened) + 1):
+                if k == len(opened):
+                    os.sched_setaffinity(0, cpus)
+                    inproc = in_process(preset, steps, cpus)
+                    continue
+                (name, srv, conn), (h, a) = opened[k], envs[k]
+                os.sched_setaffinity(0, {srv.pin_cpu} if srv.pin_cpu is not None else cpus)
+                speed[name] = block(conn, h, a, srv.pin_cpu is None)
+            for name, v in speed.items():
+                ratios[name].append(v / inproc)
+        return {"over_in_process": {name: float(np.median(r)) for name, r in ratios.items()},
+                "rounds": rounds, "steps_per_block": steps}
     finally:
-        os.sched_setaffinity(0, {pin_cpu})  # the pin's owner gives the CPUs back on close
-        pinned.close()
-        spinning.close()
-        pinned_srv.stop()
-        spin_srv.stop()
+        for _, srv, conn in reversed(opened):
+            # Each pin's owner gives back the CPUs it found, so close the last pinned first.
+            if srv.pin_cpu is not None:
+                os.sched_setaffinity(0, {srv.pin_cpu})
+            conn.close()
+            srv.stop()
 
 
 def step_many(conn: Connection, pid: int, n: int, rounds: int):
@@ -175,25 +188,28 @@ def main(argv=None) -> int:
     p.add_argument("--rounds", type=int, default=9, help="paired client/in-process rounds per preset")
     p.add_argument("--no-pin", action="store_true", help="do not share one CPU between this thread and the server's "
                    "I/O thread (the client spins instead)")
-    p.add_argument("--ab", action="store_true", help="only compare pinned and spinning clients, interleaved in "
-                   "one process (--rounds rounds of --steps/--rounds steps per preset)")
+    p.add_argument("--transport", choices=("auto", "pipe", "zmq"), default="auto",
+                   help="the client's link to its private server (auto: the owner pipe when pinned)")
+    p.add_argument("--ab", action="store_true", help="only compare the client's links (pipe, ZeroMQ pinned, ZeroMQ "
+                   "spinning), interleaved in one process (--rounds rounds of --steps/--rounds steps per preset)")
     p.add_argument("--json", action="store_true")
     a = p.parse_args(argv)
     cpus = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
     if a.ab:
         if cpus is None or len(cpus) < 2:
             p.error("--ab needs Linux and at least 2 CPUs")
-        r = {preset: pinned_against_spinning(preset, max(10, a.steps // a.rounds), a.rounds, cpus) for preset in PRESETS}
+        r = {preset: compare_links(preset, max(10, a.steps // a.rounds), a.rounds, cpus) for preset in PRESETS}
         if a.json:
             print(json.dumps(r, indent=1))
             return 0
         for preset, x in r.items():
-            print(f"{preset}: pinned {x['pinned_over_in_process']:.3f}x in-process, spinning "
-                  f"{x['spinning_over_in_process']:.3f}x (median of {x['rounds']} interleaved rounds of "
+            figures = ", ".join(f"{name} {v:.3f}x" for name, v in x["over_in_process"].items())
+            print(f"{preset}: {figures} in-process (median of {x['rounds']} interleaved rounds of "
                   f"{x['steps_per_block']} steps)")
         return 0
     # The client's default set-up: an embedded server, pinned unless --no-pin.
-    srv, conn = open_server(None, 120.0, None, None, False if a.no_pin else None)
+    srv, conn = open_server(None, 120.0, None, None, False if a.no_pin else None, a.transport)
+    link = "owner pipe" if isinstance(conn, PipeConnection) else "ZeroMQ"
     try:
         single = {preset: paired(conn, preset, a.steps // a.rounds, a.rounds, cpus) for preset in PRESETS}
         many = {}
@@ -203,12 +219,12 @@ def main(argv=None) -> int:
     finally:
         conn.close()
         srv.stop()
-    r = {"mode": "cpg", "pinned_cpu": srv.pin_cpu, "single": single, "step_many_bioloid8_arm": many}
+    r = {"mode": "cpg", "link": link, "pinned_cpu": srv.pin_cpu, "single": single, "step_many_bioloid8_arm": many}
     if a.json:
         print(json.dumps(r, indent=1))
     else:
-        print(f"client thread and server I/O thread on CPU {srv.pin_cpu}" if srv.pin_cpu is not None
-              else "not pinned: the client spins for cpg-mode replies")
+        print(f"link: {link}; " + (f"client thread and server I/O thread on CPU {srv.pin_cpu}" if srv.pin_cpu is not None
+              else "not pinned: the client spins for cpg-mode replies"))
         for preset, x in single.items():
             print(f"single env, cpg mode, {preset}: client {x['client_steps_per_second']:.0f} steps/s, in-process "
                   f"{x['in_process_steps_per_second']:.0f} steps/s, ratio {x['client_over_in_process']:.3f} "

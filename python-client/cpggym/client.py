@@ -1,7 +1,10 @@
-"""A connection to a cpggym-server: MessagePack requests over a ZeroMQ DEALER socket."""
+"""A connection to a cpggym-server: MessagePack requests over a ZeroMQ DEALER socket, or,
+for the client that started the server, over the server's owner pipe."""
 from __future__ import annotations
 
 import os
+import select
+import struct
 import time
 from typing import Any, Callable, Optional
 
@@ -37,12 +40,101 @@ def next_spin(last_round_trip: float) -> float:
     return min(MAX_SPIN, 1.5 * last_round_trip)
 
 
-class Connection:
-    """One client session on a server.
+class _Session:
+    """The request/reply discipline shared by both transports.
 
     Requests are answered in order, one at a time. A request that gets no answer within
-    ``timeout`` seconds raises :class:`ServerUnavailable` naming the endpoint; the socket
-    is then replaced, so a late reply cannot be mistaken for the next one.
+    ``timeout`` seconds raises :class:`ServerUnavailable` naming the endpoint; the late
+    reply, should it come, is then never mistaken for the next one.
+    """
+
+    endpoint: str
+    pin: Any = None
+
+    def _setup(self, endpoint: str, timeout: float, token: Optional[str], alive: Optional[Callable[[], Optional[str]]],
+               pin: Any) -> None:
+        self.endpoint = endpoint
+        self.timeout = float(timeout)
+        self._token = token if token is not None else os.environ.get("CPGGYM_TOKEN")
+        self._alive = alive
+        self.pin = pin
+
+    def _hello(self, hello_timeout: float) -> None:
+        self.server_info = self.request({"cmd": "hello", "protocol": PROTOCOL_VERSION, "client": "cpggym-python",
+                                         "token": self._token}, timeout=hello_timeout)
+
+    # The transport: bytes out, whether a reply is there within a time, bytes in, and
+    # what to do about a reply that did not come.
+    def _send(self, data: bytes) -> None:
+        raise NotImplementedError
+
+    def _ready(self, timeout_ms: int) -> bool:
+        raise NotImplementedError
+
+    def _recv(self) -> bytes:
+        raise NotImplementedError
+
+    def _abandon(self) -> None:
+        raise NotImplementedError
+
+    def _is_open(self) -> bool:
+        raise NotImplementedError
+
+    def request(self, msg: dict, timeout: Optional[float] = None, spin: float = 0.0) -> dict:
+        """Sends one request and returns the reply's fields; raises on an error reply.
+
+        ``spin`` seconds are spent polling without sleeping before the blocking wait: for
+        replies expected within about a millisecond (a cpg-mode step), waking a sleeping
+        thread on a VM costs more than the wait.
+        """
+        if not self._is_open():
+            raise ServerUnavailable("connection is closed", self.endpoint)
+        t = self.timeout if timeout is None else timeout
+        self._send(msgpack.packb(msg, use_bin_type=True))
+        if spin > 0:
+            end = time.perf_counter() + spin
+            while time.perf_counter() < end:
+                if self._ready(0):
+                    return self._receive()
+        deadline_ms = int(t * 1000)
+        waited = 0
+        while True:
+            slice_ms = min(500, deadline_ms - waited)
+            if slice_ms <= 0:
+                self._abandon()
+                raise ServerUnavailable(f"no answer to `{msg.get('cmd')}` within {t:g} s", self.endpoint)
+            if self._ready(slice_ms):
+                break
+            waited += slice_ms
+            if self._alive is not None:
+                why = self._alive()
+                if why:
+                    self._abandon()
+                    raise ServerUnavailable(f"server process died while waiting for `{msg.get('cmd')}`: {why}", self.endpoint)
+        return self._receive()
+
+    def _receive(self) -> dict:
+        reply = msgpack.unpackb(self._recv(), raw=False)
+        if not reply.get("ok", False):
+            err = reply.get("error") or {}
+            raise ServerError(err.get("code", "unknown"), err.get("message", str(reply)), self.endpoint)
+        return reply
+
+    def close(self) -> None:
+        raise NotImplementedError
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+
+class Connection(_Session):
+    """One client session on a server, over a ZeroMQ DEALER socket.
+
+    After a timeout the socket is replaced, so that a late reply cannot be mistaken for
+    the next one.
     """
 
     def __init__(self, endpoint: str, timeout: float = 120.0, token: Optional[str] = None,
@@ -50,17 +142,12 @@ class Connection:
                  context: Optional[zmq.Context] = None, pin: Any = None):
         """``context``, if given, is owned by the connection and terminated on close;
         ``pin`` (a :class:`~cpggym.server.ThreadPin`) is released on close."""
-        self.endpoint = endpoint
-        self.timeout = float(timeout)
-        self._token = token if token is not None else os.environ.get("CPGGYM_TOKEN")
-        self._alive = alive
+        self._setup(endpoint, timeout, token, alive, pin)
         self._own_ctx = context is not None
         self._ctx = context if context is not None else zmq.Context.instance()
-        self.pin = pin
         self._sock: Optional[zmq.Socket] = None
         self._open()
-        self.server_info = self.request({"cmd": "hello", "protocol": PROTOCOL_VERSION, "client": "cpggym-python",
-                                         "token": self._token}, timeout=hello_timeout)
+        self._hello(hello_timeout)
 
     def _open(self) -> None:
         if self._sock is not None:
@@ -70,45 +157,20 @@ class Connection:
         s.connect(self.endpoint)
         self._sock = s
 
-    def request(self, msg: dict, timeout: Optional[float] = None, spin: float = 0.0) -> dict:
-        """Sends one request and returns the reply's fields; raises on an error reply.
+    def _is_open(self) -> bool:
+        return self._sock is not None
 
-        ``spin`` seconds are spent polling without sleeping before the blocking wait: for
-        replies expected within about a millisecond (a cpg-mode step), waking a sleeping
-        thread on a VM costs more than the wait.
-        """
-        if self._sock is None:
-            raise ServerUnavailable("connection is closed", self.endpoint)
-        t = self.timeout if timeout is None else timeout
-        self._sock.send(msgpack.packb(msg, use_bin_type=True))
-        if spin > 0:
-            end = time.perf_counter() + spin
-            while time.perf_counter() < end:
-                if self._sock.poll(0, zmq.POLLIN):
-                    return self._receive()
-        deadline_ms = int(t * 1000)
-        waited = 0
-        while True:
-            slice_ms = min(500, deadline_ms - waited)
-            if slice_ms <= 0:
-                self._open()
-                raise ServerUnavailable(f"no answer to `{msg.get('cmd')}` within {t:g} s", self.endpoint)
-            if self._sock.poll(slice_ms, zmq.POLLIN):
-                break
-            waited += slice_ms
-            if self._alive is not None:
-                why = self._alive()
-                if why:
-                    self._open()
-                    raise ServerUnavailable(f"server process died while waiting for `{msg.get('cmd')}`: {why}", self.endpoint)
-        return self._receive()
+    def _send(self, data: bytes) -> None:
+        self._sock.send(data)
 
-    def _receive(self) -> dict:
-        reply = msgpack.unpackb(self._sock.recv(), raw=False)
-        if not reply.get("ok", False):
-            err = reply.get("error") or {}
-            raise ServerError(err.get("code", "unknown"), err.get("message", str(reply)), self.endpoint)
-        return reply
+    def _ready(self, timeout_ms: int) -> bool:
+        return bool(self._sock.poll(timeout_ms, zmq.POLLIN))
+
+    def _recv(self) -> bytes:
+        return self._sock.recv()
+
+    def _abandon(self) -> None:
+        self._open()
 
     def close(self) -> None:
         """Closes the socket (the server reclaims the session's envs after its idle timeout,
@@ -123,8 +185,126 @@ class Connection:
             self.pin.release()
             self.pin = None
 
-    def __enter__(self) -> "Connection":
-        return self
 
-    def __exit__(self, *exc: Any) -> None:
-        self.close()
+_HEADER = struct.Struct("<I")
+
+
+class PipeConnection(_Session):
+    """The session of the client that started the server, over its owner pipe
+    (``cpggym-server serve --owner-pipe``): the same requests and replies, each framed
+    by a 4-byte little-endian length, with two thread hand-offs a round trip where
+    ZeroMQ takes six (docs/protocol.md).
+
+    ``read_fd`` carries replies in and ``write_fd`` requests out; the connection owns
+    both and closes them on :meth:`close`, which ends the session on the server. After
+    a timeout the late reply is read and dropped when it comes.
+    """
+
+    def __init__(self, endpoint: str, read_fd: int, write_fd: int, timeout: float = 120.0, token: Optional[str] = None,
+                 alive: Optional[Callable[[], Optional[str]]] = None, hello_timeout: float = 10.0, pin: Any = None):
+        self._setup(endpoint, timeout, token, alive, pin)
+        self._rfd: Optional[int] = read_fd
+        self._wfd: Optional[int] = write_fd
+        os.set_blocking(read_fd, False)
+        os.set_blocking(write_fd, False)
+        self._in = bytearray()
+        self._stale = 0
+        self._poll_in = select.poll()
+        self._poll_in.register(read_fd, select.POLLIN)
+        self._poll_out = select.poll()
+        self._poll_out.register(write_fd, select.POLLOUT)
+        try:
+            self._hello(hello_timeout)
+        except Exception:
+            self.close()
+            raise
+
+    def _is_open(self) -> bool:
+        return self._rfd is not None
+
+    def _gone(self, why: str) -> ServerUnavailable:
+        dead = self._alive() if self._alive is not None else None
+        return ServerUnavailable(f"{why}: {dead}" if dead else why, self.endpoint)
+
+    def _send(self, data: bytes) -> None:
+        msg = _HEADER.pack(len(data)) + data
+        try:
+            n = os.write(self._wfd, msg)
+        except BlockingIOError:
+            n = 0
+        except BrokenPipeError:
+            raise self._gone("the server closed its pipe") from None
+        if n < len(msg):
+            self._send_rest(memoryview(msg)[n:])
+
+    def _send_rest(self, view: memoryview) -> None:
+        # The pipe is full (a large request, or a server busy elsewhere): wait for room,
+        # within the timeout.
+        deadline = time.monotonic() + self.timeout
+        while view:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise ServerUnavailable(f"the server took no request for {self.timeout:g} s", self.endpoint)
+            self._poll_out.poll(min(500, int(left * 1000) + 1))
+            try:
+                view = view[os.write(self._wfd, view):]
+            except BlockingIOError:
+                pass
+            except BrokenPipeError:
+                raise self._gone("the server closed its pipe") from None
+
+    def _frame_len(self) -> Optional[int]:
+        if len(self._in) < 4:
+            return None
+        n = _HEADER.unpack_from(self._in)[0]
+        return n if len(self._in) >= 4 + n else None
+
+    def _ready(self, timeout_ms: int) -> bool:
+        deadline = None
+        while True:
+            n = self._frame_len()
+            if n is not None:
+                if self._stale == 0:
+                    return True
+                del self._in[:4 + n]  # the reply to a request given up on
+                self._stale -= 1
+                continue
+            wait_ms = timeout_ms if deadline is None else max(0, int((deadline - time.monotonic()) * 1000))
+            if not self._poll_in.poll(wait_ms):
+                return False
+            if deadline is None:
+                deadline = time.monotonic() + timeout_ms / 1000  # for the rest of a partial frame
+            try:
+                # Under 128 KiB: a larger buffer is an mmap and munmap per read.
+                chunk = os.read(self._rfd, 65536)
+            except BlockingIOError:
+                continue
+            if not chunk:
+                raise self._gone("the server closed its pipe")
+            self._in += chunk
+
+    def _recv(self):
+        n = _HEADER.unpack_from(self._in)[0]
+        if len(self._in) == 4 + n:
+            # The usual case, one reply buffered: hand over the buffer without a copy.
+            buf, self._in = self._in, bytearray()
+            return memoryview(buf)[4:]
+        data = self._in[4:4 + n]
+        del self._in[:4 + n]
+        return data
+
+    def _abandon(self) -> None:
+        self._stale += 1
+
+    def close(self) -> None:
+        """Closes both pipes: the server ends this session and drops its envs."""
+        for fd in (self._rfd, self._wfd):
+            if fd is not None:
+                try:
+                    os.close(fd)
+                except OSError:
+                    pass
+        self._rfd = self._wfd = None
+        if self.pin is not None:
+            self.pin.release()
+            self.pin = None

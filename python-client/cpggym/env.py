@@ -8,11 +8,11 @@ import gymnasium as gym
 import numpy as np
 import zmq
 
-from .client import FIRST_SPIN, Connection, f32_bin, from_f32_bin, next_spin
+from .client import FIRST_SPIN, Connection, PipeConnection, f32_bin, from_f32_bin, next_spin
 from .server import EmbeddedServer, ThreadPin, pin_cpu_for
 
 ENV_IDS = {"gait": "cpggym/BioloidGait-v0", "cpg": "cpggym/BioloidCPG-v0"}
-_CLIENT_KWARGS = ("endpoint", "timeout", "server_path", "token", "pin")
+_CLIENT_KWARGS = ("endpoint", "timeout", "server_path", "token", "pin", "transport")
 
 
 def box_from_spec(spec: Dict[str, Any]) -> gym.spaces.Box:
@@ -26,25 +26,41 @@ def decode_info(info: Optional[Dict[str, Any]]) -> Dict[str, Any]:
     return dict(info or {})
 
 
+TRANSPORTS = ("auto", "pipe", "zmq")
+
+
 def open_server(endpoint: Optional[str], timeout: float, server_path: Optional[str], token: Optional[str],
-                pin: Any = None):
+                pin: Any = None, transport: str = "auto"):
     """A connection to `endpoint`, or to a private embedded server when it is None.
 
     An embedded server's I/O thread and the calling thread share one CPU (``pin``, see
-    :func:`cpggym.server.pin_cpu_for`) until the connection closes.
+    :func:`cpggym.server.pin_cpu_for`) until the connection closes. ``transport`` says
+    how this client talks to an embedded server: ``"pipe"`` (its owner pipe),
+    ``"zmq"`` (its ipc:// socket), or ``"auto"``: the pipe when pinned, since a pipe
+    between threads on one CPU is the fastest link; ZeroMQ otherwise. Other clients
+    reach an embedded server at its ``endpoint`` over ZeroMQ either way.
     """
+    if transport not in TRANSPORTS:
+        raise ValueError(f"transport must be one of {TRANSPORTS}, got {transport!r}")
+    if endpoint is not None and transport == "pipe":
+        raise ValueError("transport='pipe' is for a private server: it cannot be used with an endpoint")
     server = None
     cpu = None
     if endpoint is None:
         cpu = pin_cpu_for(pin)
-        server = EmbeddedServer(server_path=server_path, pin_cpu=cpu)
+        use_pipe = transport == "pipe" or (transport == "auto" and cpu is not None)
+        server = EmbeddedServer(server_path=server_path, pin_cpu=cpu, owner_pipe=use_pipe)
         endpoint = server.endpoint
     thread_pin = None
     try:
         if cpu is not None:
             # After the server started (a child inherits its parent's pin whole), and
-            # before the context, whose I/O thread inherits it.
+            # before a context, whose I/O thread inherits it.
             thread_pin = ThreadPin(cpu)
+        if server is not None and server.pipe_fds is not None:
+            r, w = server.take_pipe()
+            conn = PipeConnection(endpoint, r, w, timeout=timeout, token=token, alive=server.dead, pin=thread_pin)
+        elif thread_pin is not None:
             conn = Connection(endpoint, timeout=timeout, token=token, alive=server.dead, context=zmq.Context(), pin=thread_pin)
         else:
             conn = Connection(endpoint, timeout=timeout, token=token, alive=server.dead if server else None)
@@ -67,20 +83,22 @@ class CpggymEnv(gym.Env):
     ``servo``, ``friction``, or ``preset``. ``endpoint`` connects to a running server;
     without it a private one is started and stopped on :meth:`close`, and (Linux) this
     thread shares one CPU with that server's I/O thread while the env is open: ``pin``
-    is None (auto, ``CPGGYM_PIN=0`` disables), False, or a CPU number.
+    is None (auto, ``CPGGYM_PIN=0`` disables), False, or a CPU number. ``transport``
+    (``"auto"``, ``"pipe"`` or ``"zmq"``) is how this env talks to its private server:
+    see :func:`open_server`.
     """
 
     metadata = {"render_modes": []}
 
     def __init__(self, mode: str = "cpg", endpoint: Optional[str] = None, timeout: float = 120.0,
                  server_path: Optional[str] = None, token: Optional[str] = None, render_mode: Optional[str] = None,
-                 pin: Any = None, **kwargs: Any):
+                 pin: Any = None, transport: str = "auto", **kwargs: Any):
         if mode not in ENV_IDS:
             raise ValueError(f"mode must be one of {sorted(ENV_IDS)}, got {mode!r}")
         if render_mode is not None:
             raise ValueError("cpggym envs do not render; use `cpggym-ga replay --csv` for trajectories")
         self.render_mode = None
-        self._server, self._conn = open_server(endpoint, timeout, server_path, token, pin)
+        self._server, self._conn = open_server(endpoint, timeout, server_path, token, pin, transport)
         self.endpoint = self._conn.endpoint
         try:
             spec = self._conn.request({"cmd": "make", "env_id": ENV_IDS[mode], "kwargs": kwargs})

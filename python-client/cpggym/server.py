@@ -149,8 +149,10 @@ class ThreadPin:
             raise ValueError(f"this thread is pinned to CPU {held[0]} by another cpggym env, not {cpu}")
         if held is None:
             held = [cpu, 0, os.sched_getaffinity(0)]
-            os.sched_setaffinity(0, {cpu})
             _held.pin = held
+        # Also when nested: something may have widened the thread's set meanwhile, and
+        # a context created next must inherit the pin.
+        os.sched_setaffinity(0, {cpu})
         held[1] += 1
         self.cpu = cpu
         self._thread = threading.get_ident()
@@ -188,7 +190,7 @@ class EmbeddedServer:
     """
 
     def __init__(self, server_path: Optional[str] = None, startup_timeout: float = 30.0,
-                 extra_args: Optional[List[str]] = None, pin_cpu: Optional[int] = None):
+                 extra_args: Optional[List[str]] = None, pin_cpu: Optional[int] = None, owner_pipe: bool = False):
         self.binary = find_server(server_path)
         self.pin_cpu = pin_cpu
         self._dir = tempfile.mkdtemp(prefix="cpggym-")
@@ -198,6 +200,17 @@ class EmbeddedServer:
         args = [str(self.binary), "serve", "--bind", self.endpoint, "--exit-with-parent", str(os.getpid()),
                 "--ready-file", str(ready)] + (["--pin-io", str(pin_cpu)] if pin_cpu is not None else []) \
             + list(extra_args or [])
+        # The owner pipe: requests go down one pipe, replies come up the other. The
+        # child's ends are closed here once it has them, so that either side sees the
+        # other go as end of file.
+        self.pipe_fds: Optional[tuple] = None
+        child_fds: tuple = ()
+        if owner_pipe:
+            req_r, req_w = os.pipe()
+            rep_r, rep_w = os.pipe()
+            child_fds = (req_r, rep_w)
+            self.pipe_fds = (rep_r, req_w)
+            args += ["--owner-pipe", f"{req_r},{rep_w}"]
         held = getattr(_held, "pin", None)
         full = held[2] if held is not None else None
 
@@ -207,18 +220,42 @@ class EmbeddedServer:
                 # Started by a pinned thread: the server gets every CPU; --pin-io places its I/O thread.
                 os.sched_setaffinity(0, full)
 
-        self.proc = subprocess.Popen(args, stdin=subprocess.DEVNULL, stdout=self._log, stderr=self._log,
-                                     preexec_fn=preexec if sys.platform.startswith("linux") else None)
+        try:
+            self.proc = subprocess.Popen(args, stdin=subprocess.DEVNULL, stdout=self._log, stderr=self._log,
+                                         pass_fds=child_fds,
+                                         preexec_fn=preexec if sys.platform.startswith("linux") else None)
+        except Exception:
+            self._close_pipes()
+            raise
+        finally:
+            for fd in child_fds:
+                os.close(fd)
         _live.add(self)
         deadline = time.monotonic() + startup_timeout
         while not ready.exists():
             if self.proc.poll() is not None:
+                self._close_pipes()
                 raise ServerUnavailable(f"cpggym-server exited at start-up with code {self.proc.returncode}: "
                                         f"{self.log_tail()}", self.endpoint)
             if time.monotonic() > deadline:
                 self.stop()
                 raise ServerUnavailable(f"cpggym-server not ready within {startup_timeout:g} s", self.endpoint)
             time.sleep(0.01)
+
+    def take_pipe(self) -> tuple:
+        """The client's ends of the owner pipe, (read, write), now the caller's to close."""
+        if self.pipe_fds is None:
+            raise CpggymError("this server was started without an owner pipe")
+        fds, self.pipe_fds = self.pipe_fds, None
+        return fds
+
+    def _close_pipes(self) -> None:
+        for fd in self.pipe_fds or ():
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+        self.pipe_fds = None
 
     def log_tail(self, n: int = 2000) -> str:
         """The end of the server's own log."""
@@ -237,6 +274,7 @@ class EmbeddedServer:
 
     def stop(self) -> None:
         """Stops the process and removes its socket directory."""
+        self._close_pipes()
         terminate(self.proc)
         try:
             self._log.close()

@@ -9,6 +9,7 @@
 //! and robustness against malformed frames: see docs/protocol.md.
 
 pub mod affinity;
+pub mod pipe;
 pub mod protocol;
 pub mod stats;
 
@@ -60,6 +61,11 @@ pub struct ServerConfig {
     /// this CPU; workers keep every CPU the process may use. The embedding Python
     /// client pins its own thread to the same CPU (see [`affinity`]). Default none.
     pub pin_io: Option<usize>,
+    /// Also serve one session, the embedding client's, over these inherited pipe
+    /// descriptors (requests in, replies out), framed as in [`pipe`]: fewer thread
+    /// hand-offs than ZeroMQ. The session ends when the client closes its end. Unix
+    /// only. Default none.
+    pub owner_pipe: Option<(i32, i32)>,
 }
 
 impl Default for ServerConfig {
@@ -78,6 +84,7 @@ impl Default for ServerConfig {
             robot: None,
             stop: None,
             pin_io: None,
+            owner_pipe: None,
         }
     }
 }
@@ -136,6 +143,8 @@ pub struct Server {
     in_flight: usize,
     /// Set while an env owns the real robot.
     robot_busy: Arc<std::sync::atomic::AtomicBool>,
+    /// The embedding client's pipe, while it is open.
+    pipe: Option<pipe::OwnerPipe>,
 }
 
 const DONE_ENDPOINT: &str = "inproc://cpggym-done";
@@ -154,6 +163,14 @@ impl Server {
         // thread inherits its creator's affinity. Workers get the original set back.
         let all_cpus = match cfg.pin_io {
             Some(cpu) => Some(affinity::pin_current_thread(cpu).map_err(|e| anyhow::anyhow!("--pin-io {cpu}: {e}"))?),
+            None => None,
+        };
+        let owner_pipe = match cfg.owner_pipe {
+            // Replies the owner leaves unread are capped like a ROUTER's queue: 1000 messages.
+            Some((r, w)) => Some(
+                pipe::OwnerPipe::from_fds(r, w, cfg.max_message_bytes.max(0) as usize, (cfg.max_message_bytes.max(0) as usize).saturating_mul(4))
+                    .map_err(|e| anyhow::anyhow!("--owner-pipe {r},{w}: {e}"))?,
+            ),
             None => None,
         };
         let ctx = zmq::Context::new();
@@ -199,6 +216,7 @@ impl Server {
             stats: Stats::new(),
             in_flight: 0,
             robot_busy: Arc::new(std::sync::atomic::AtomicBool::new(false)),
+            pipe: owner_pipe,
         })
     }
 
@@ -215,11 +233,24 @@ impl Server {
             // Spin briefly after activity while the workers are idle (they would lose
             // the core to the spin), then sleep in poll.
             let spinning = self.in_flight == 0 && last_activity.elapsed() < self.cfg.spin;
-            let (router_ready, done_ready) = {
-                let mut items = [self.router.as_poll_item(zmq::POLLIN), self.done.as_poll_item(zmq::POLLIN)];
+            let (router_ready, done_ready, pipe_ready, pipe_writable) = {
+                let mut items = vec![self.router.as_poll_item(zmq::POLLIN), self.done.as_poll_item(zmq::POLLIN)];
+                #[cfg(unix)]
+                if let Some(p) = &self.pipe {
+                    items.push(zmq::PollItem::from_fd(p.read_fd(), zmq::POLLIN));
+                    if p.wants_write() {
+                        items.push(zmq::PollItem::from_fd(p.write_fd(), zmq::POLLOUT));
+                    }
+                }
                 match zmq::poll(&mut items, if spinning { 0 } else { 250 }) {
-                    Ok(_) => (items[0].is_readable(), items[1].is_readable()),
-                    Err(zmq::Error::EINTR) => (false, false),
+                    Ok(_) => (
+                        items[0].is_readable(),
+                        items[1].is_readable(),
+                        // A hang-up (the owner closed) reports as an error event: read to see it.
+                        items.get(2).is_some_and(|i| i.is_readable() || i.is_error()),
+                        items.get(3).is_some_and(|i| i.is_writable() || i.is_error()),
+                    ),
+                    Err(zmq::Error::EINTR) => (false, false, false, false),
                     Err(e) => return Err(sock_err("poll", e)),
                 }
             };
@@ -228,8 +259,14 @@ impl Server {
                 self.sessions.clear();
                 return Ok(());
             }
-            if router_ready || done_ready {
+            let active = router_ready || done_ready || pipe_ready;
+            if active {
                 last_activity = Instant::now();
+            }
+            if pipe_writable {
+                if let Some(p) = &mut self.pipe {
+                    p.flush();
+                }
             }
             if done_ready {
                 self.drain_done();
@@ -237,7 +274,10 @@ impl Server {
             if router_ready {
                 self.drain_requests();
             }
-            if router_ready || done_ready {
+            if pipe_ready {
+                self.drain_pipe();
+            }
+            if active {
                 // From the end of the work: the next request follows the reply.
                 last_activity = Instant::now();
             }
@@ -263,6 +303,35 @@ impl Server {
                 Err(_) => return,
             };
             self.on_frames(frames);
+        }
+    }
+
+    /// Requests from the owner's pipe, as if they had come over the ROUTER socket from
+    /// [`pipe::PIPE_IDENTITY`]; when the owner has closed its end, its session goes.
+    fn drain_pipe(&mut self) {
+        let Some(p) = &mut self.pipe else { return };
+        let incoming = p.read(1 << 20);
+        let closed = p.is_closed();
+        for msg in incoming {
+            match msg {
+                pipe::Incoming::Frame(payload) => self.on_frames(vec![pipe::PIPE_IDENTITY.to_vec(), payload]),
+                pipe::Incoming::Oversized(n) => {
+                    let limit = self.cfg.max_message_bytes;
+                    let f = Failure::new(Code::BadMessage, format!("message of {n} bytes is over the limit of {limit}"));
+                    self.reply_now(&[pipe::PIPE_IDENTITY.to_vec()], Err(f), Instant::now());
+                }
+            }
+        }
+        if closed {
+            self.pipe = None;
+            if let Some(s) = self.sessions.remove(pipe::PIPE_IDENTITY) {
+                for h in s.envs.keys() {
+                    self.owners.remove(h);
+                }
+                if self.cfg.verbose {
+                    eprintln!("cpggym-server: the owner closed its pipe; its session with {} envs ended", s.envs.len());
+                }
+            }
         }
     }
 
@@ -352,7 +421,13 @@ impl Server {
         self.stats.record_latency(received.elapsed().as_micros() as u64);
     }
 
-    fn send(&self, envelope: &[Vec<u8>], payload: &[u8]) {
+    fn send(&mut self, envelope: &[Vec<u8>], payload: &[u8]) {
+        if envelope.first().is_some_and(|id| id == pipe::PIPE_IDENTITY) {
+            if let Some(p) = &mut self.pipe {
+                p.send(payload);
+            }
+            return;
+        }
         let mut parts: Vec<&[u8]> = envelope.iter().map(|e| e.as_slice()).collect();
         parts.push(payload);
         // A peer that is gone or not reading loses its reply; nobody else waits for it.
