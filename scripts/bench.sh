@@ -17,7 +17,7 @@ echo "== sim-bench (rapier, MuJoCo and PyBullet on our URDF)"
 CPGGYM_PYTHON="$PY" "$BIN/cpggym-server" sim-bench --sweep --seconds 10
 echo "== client benchmark"
 "$PY" -m cpggym.bench --steps 2700
-"$PY" -m cpggym.bench --ab --rounds 40 --steps 6000
+"$PY" -m cpggym.bench --ab --rounds 60 --steps 9000
 echo "== GA: the report's experiment (18 DoF, rods4, 20 s episodes), 30 individuals"
 GENS=3; [ "${BENCH_GA_FULL:-0}" = 1 ] && GENS=70
 /usr/bin/time -f "wall %e s" "$BIN/cpggym-ga" evolve --preset bioloid18-rods4 --population 30 --generations "$GENS" --out "$OUT/report-rods4"

@@ -24,8 +24,16 @@ def test_paired_benchmark_reports_ratios_and_the_split_of_a_step():
 
 
 @pytest.mark.skipif(not hasattr(os, "sched_getaffinity") or len(os.sched_getaffinity(0)) < 2, reason="needs 2 CPUs")
-def test_pinned_against_spinning_comparison_runs():
+def test_the_default_link_is_the_owner_pipe_and_zeromq_can_be_chosen():
+    assert json.loads(bench("--rounds", "1", "--steps", "20", "--json"))["link"] == "owner pipe"
+    assert json.loads(bench("--rounds", "1", "--steps", "20", "--transport", "zmq", "--json"))["link"] == "ZeroMQ"
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_getaffinity") or len(os.sched_getaffinity(0)) < 2, reason="needs 2 CPUs")
+def test_the_links_comparison_runs():
     r = json.loads(bench("--ab", "--rounds", "2", "--steps", "40", "--json"))
     for preset in ("bioloid8-arm", "bioloid18-rods4"):
         assert r[preset]["pinned_cpu"] in os.sched_getaffinity(0)
-        assert r[preset]["pinned_over_in_process"] > 0 and r[preset]["spinning_over_in_process"] > 0
+        links = r[preset]["over_in_process"]
+        assert set(links) == {"pipe, pinned", "zmq, pinned", "zmq, spinning"}
+        assert all(v > 0 for v in links.values())

@@ -228,7 +228,7 @@ enum ExperimentCommand {
     },
 }
 
-fn load_reference(data: &[String], mapping: &PathBuf, dt: f64) -> Result<cpggym_agents::gaitdata::Reference> {
+fn load_reference(data: &[String], mapping: &std::path::Path, dt: f64) -> Result<cpggym_agents::gaitdata::Reference> {
     use cpggym_agents::gaitdata;
     let m = gaitdata::Mapping::from_file(mapping)?;
     let recs = gaitdata::load(data, &m)?;
@@ -248,7 +248,7 @@ fn print_reference(r: &cpggym_agents::gaitdata::Reference) {
 }
 
 #[allow(clippy::too_many_arguments)]
-fn preevolve(data: &[String], mapping: &PathBuf, out: &PathBuf, config: &Option<PathBuf>, fitness: &Option<String>, strategy: &Option<String>, restarts: Option<usize>, o: &Overrides) -> Result<()> {
+fn preevolve(data: &[String], mapping: &std::path::Path, out: &PathBuf, config: &Option<PathBuf>, fitness: &Option<String>, strategy: &Option<String>, restarts: Option<usize>, o: &Overrides) -> Result<()> {
     use cpggym_agents::preevolve::{self as pe, PreConfig};
     use cpggym_agents::run::{history_csv, plot, write_atomic, BestGenome};
     let mut cfg = match config {
@@ -366,7 +366,7 @@ fn report(run: &Run) {
     );
 }
 
-fn replay(best: &PathBuf, csv: &Option<PathBuf>) -> Result<()> {
+fn replay(best: &std::path::Path, csv: &Option<PathBuf>) -> Result<()> {
     let b = read_best(best)?;
     let mut cfg = EnvConfig::from_toml(&b.env_config).map_err(|e| anyhow::anyhow!("env config in {}: {e}", best.display()))?;
     // Replayed in cpg mode with zero modulation on the genome as the base network: the
@@ -425,7 +425,7 @@ fn replay(best: &PathBuf, csv: &Option<PathBuf>) -> Result<()> {
 
 /// Plays a genome on the real robot at the CPG rate, logging commanded and measured
 /// joint angles, and switches torque off at the end, on error and on Ctrl-C.
-fn replay_robot(best: &PathBuf, csv: &Option<PathBuf>, port: &str, baud: u32, dxl_config: &Option<PathBuf>, seconds: Option<f64>) -> Result<()> {
+fn replay_robot(best: &std::path::Path, csv: &Option<PathBuf>, port: &str, baud: u32, dxl_config: &Option<PathBuf>, seconds: Option<f64>) -> Result<()> {
     use cpggym_env::dynamixel::{Bus, DxlConfig, DxlRobot};
     use std::sync::atomic::{AtomicBool, Ordering};
     let b = read_best(best)?;

@@ -201,7 +201,7 @@ fn seeded_initial_population_holds_the_seed_and_its_mutants() {
     let cfg = GaConfig { population: 10, seed_mutants: 4, mutation_sigma: 0.05, ..GaConfig::default() };
     let seed = vec![0.3; 12];
     let mut eval = |g: &[Vec<f64>]| g.iter().map(|x| Evaluation { fitness: -x.iter().map(|v| (v - 0.3).abs()).sum::<f64>(), sim_seconds: 0.0 }).collect();
-    let st = GaState::initial(&cfg, 12, &[seed.clone()], &mut eval, 0.0);
+    let st = GaState::initial(&cfg, 12, std::slice::from_ref(&seed), &mut eval, 0.0);
     assert_eq!(st.population[0], seed);
     for m in &st.population[1..5] {
         assert_ne!(m, &seed);

@@ -95,3 +95,18 @@ fn pinning_the_io_thread_to_a_cpu_it_may_not_use_is_a_clear_error() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("--pin-io 4000") && err.contains("may only use CPUs"), "{err}");
 }
+
+#[test]
+#[cfg(unix)]
+fn an_owner_pipe_that_is_not_open_or_malformed_is_a_clear_error() {
+    let out = server().args(["serve", "--bind", "ipc:///tmp/cpggym-pipe-test.sock", "--owner-pipe", "900,901"]).output().unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--owner-pipe 900,901") && err.contains("descriptor 900"), "{err}");
+    for bad in ["7", "a,b", "3,-1"] {
+        let out = server().args(["serve", &format!("--owner-pipe={bad}")]).output().unwrap();
+        assert!(!out.status.success());
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains("--owner-pipe") && (err.contains("READ,WRITE") || err.contains("descriptor number")), "{bad}: {err}");
+    }
+}

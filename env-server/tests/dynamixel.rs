@@ -149,7 +149,7 @@ fn calibration_maps_the_ready_pose_onto_the_robotis_ticks() {
     let model = RobotModel::bioloid().unwrap();
     let table: toml::Table = toml::from_str(cpggym_env::robot::model::BIOLOID_JOINTS).unwrap();
     for (j, row) in model.joints.iter().zip(table["joint"].as_array().unwrap()) {
-        let want = row["ready_tick"].as_integer().unwrap() as i64;
+        let want = row["ready_tick"].as_integer().unwrap();
         let got = angle_to_tick(j.ready, j.sign, j.offset) as i64;
         assert!((got - want).abs() <= 1, "{}: ready {} rad gives tick {got}, ROBOTIS says {want}", j.name, j.ready);
         // And back, within a tick.

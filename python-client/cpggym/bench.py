@@ -155,6 +155,7 @@ def compare_links(preset: str, steps: int, rounds: int, cpus) -> dict:
             for name, v in speed.items():
                 ratios[name].append(v / inproc)
         return {"over_in_process": {name: float(np.median(r)) for name, r in ratios.items()},
+                "pinned_cpu": opened[0][1].pin_cpu,
                 "rounds": rounds, "steps_per_block": steps}
     finally:
         for _, srv, conn in reversed(opened):

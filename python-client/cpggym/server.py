@@ -15,7 +15,8 @@ does (``--exit-with-parent``, and the kernel's parent-death signal on Linux), an
 stopped by :meth:`EmbeddedServer.stop`, on ``close()`` and at interpreter exit.
 
 On Linux the client's thread and the server's I/O thread are put on one CPU while the
-env is open (see :func:`pin_cpu_for`; ``CPGGYM_PIN=0`` turns it off).
+env is open (see :func:`pin_cpu_for`; ``CPGGYM_PIN=0`` turns it off), and the client
+then talks to the server over its owner pipe (``--owner-pipe``), not ZeroMQ.
 """
 from __future__ import annotations
 
@@ -106,8 +107,9 @@ def pin_cpu_for(pin: Any = None) -> Optional[int]:
     ``pin`` is None (auto: the ``CPGGYM_PIN`` environment variable, ``0`` to disable,
     or a CPU number; else the CPU this thread is on), False (no pinning) or a CPU
     number. Measured on a 2-vCPU VM, 8-DoF cpg-mode steps through the client against
-    in-process, interleaved: 0.89–0.93× pinned, 0.83–0.90× with the client spinning
-    instead, and a whole CPU left free (docs/benchmarks.md).
+    in-process, interleaved: 0.95× pinned over the owner pipe, 0.90–0.93× pinned over
+    ZeroMQ, 0.83–0.87× with the client spinning instead, and pinned leaves a whole CPU
+    free (docs/benchmarks.md).
     """
     if not hasattr(os, "sched_setaffinity"):
         return None

@@ -7,11 +7,12 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 /// How the data files are laid out.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum Format {
     /// The Sensor Fusion app's log: lines `time_ms TAG x y z` (ACC, GYR, MAG; other tags
-    /// ignored), one file per device. Channels are `ACC.x`, `GYR.z`, ….
+    /// ignored), one file per device. Channels are `ACC.x`, `GYR.z`, …. The default.
+    #[default]
     SensorFusion,
     /// A CSV file with a header; every numeric column but the time is a channel named by
     /// its header.
@@ -39,12 +40,6 @@ fn default_time_column() -> String {
 }
 fn one() -> f64 {
     1.0
-}
-
-impl Default for Format {
-    fn default() -> Self {
-        Format::SensorFusion
-    }
 }
 
 /// The reference of one joint.

@@ -162,7 +162,7 @@ mod tests {
             let p = std::f64::consts::TAU * k as f64 * dt / 1.13;
             p.sin() + 0.5 * (2.0 * p).sin() + 0.3 * (3.0 * p + 1.0).cos()
         }).collect();
-        let p = dominant_period(&[x.clone()], dt, 0.6, 2.5).unwrap();
+        let p = dominant_period(std::slice::from_ref(&x), dt, 0.6, 2.5).unwrap();
         assert!((p - 1.13).abs() < 0.01, "{p}");
         // 2T and 3T are in range too; the fundamental is still the answer.
         let p = dominant_period(&[x], dt, 0.6, 4.0).unwrap();

@@ -67,7 +67,7 @@ pub fn run(a: TraceArgs) -> Result<()> {
     if a.oscillators == 0 || a.oscillators > 1000 {
         bail!("--oscillators must be 1..=1000");
     }
-    if !(a.dt > 0.0 && a.dt.is_finite()) || !(a.seconds >= 0.0 && a.seconds.is_finite()) {
+    if !(a.dt > 0.0 && a.dt.is_finite() && a.seconds >= 0.0 && a.seconds.is_finite()) {
         bail!("--dt must be positive and --seconds non-negative");
     }
     let n = a.oscillators;
