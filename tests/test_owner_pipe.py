@@ -179,3 +179,23 @@ def test_a_server_that_dies_is_a_clear_error_naming_it_not_a_hang():
     finally:
         owner.close()
         srv.stop()
+
+
+def test_vector_envs_take_the_link_too_and_step_many_gives_the_same_bits_over_both():
+    from cpggym.vec import CpggymVectorEnv
+    out = {}
+    for t in ("pipe", "zmq"):
+        venv = CpggymVectorEnv(mode="cpg", num_envs=3, preset="bioloid8-arm", transport=t, pin=True)
+        try:
+            assert isinstance(venv._b.conn, PipeConnection if t == "pipe" else Connection)
+            obs, _ = venv.reset(seed=5)
+            rng = np.random.default_rng(8)
+            trace = [obs]
+            for _ in range(6):
+                a = rng.uniform(-0.3, 0.3, venv.action_space.shape).astype(np.float32)
+                o, r, term, trunc, _ = venv.step(a)
+                trace += [o, r, term, trunc]
+            out[t] = trace
+        finally:
+            venv.close()
+    assert all(np.array_equal(a, b) for a, b in zip(out["pipe"], out["zmq"]))

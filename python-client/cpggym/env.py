@@ -12,7 +12,6 @@ from .client import FIRST_SPIN, Connection, PipeConnection, f32_bin, from_f32_bi
 from .server import EmbeddedServer, ThreadPin, pin_cpu_for
 
 ENV_IDS = {"gait": "cpggym/BioloidGait-v0", "cpg": "cpggym/BioloidCPG-v0"}
-_CLIENT_KWARGS = ("endpoint", "timeout", "server_path", "token", "pin", "transport")
 
 
 def box_from_spec(spec: Dict[str, Any]) -> gym.spaces.Box:

@@ -20,11 +20,12 @@ class _Batch:
     """The shared part: one connection, N env handles, batched step and reset."""
 
     def __init__(self, mode: str, num_envs: int, endpoint: Optional[str], timeout: float,
-                 server_path: Optional[str], token: Optional[str], kwargs: Dict[str, Any]):
+                 server_path: Optional[str], token: Optional[str], kwargs: Dict[str, Any], pin: Any = None,
+                 transport: str = "auto"):
         if num_envs < 1:
             raise ValueError("num_envs must be at least 1")
         self.render_mode = None
-        self.server, self.conn = open_server(endpoint, timeout, server_path, token)
+        self.server, self.conn = open_server(endpoint, timeout, server_path, token, pin, transport)
         try:
             specs = [self.conn.request({"cmd": "make", "env_id": ENV_IDS[mode], "kwargs": kwargs}) for _ in range(num_envs)]
         except Exception:
@@ -79,11 +80,11 @@ try:
 
         def __init__(self, env_id: str = "cpggym/BioloidCPG-v0", num_envs: int = 4, endpoint: Optional[str] = None,
                      timeout: float = 120.0, server_path: Optional[str] = None, token: Optional[str] = None,
-                     **kwargs: Any):
+                     pin: Any = None, transport: str = "auto", **kwargs: Any):
             mode = {v: k for k, v in ENV_IDS.items()}.get(env_id)
             if mode is None:
                 raise ValueError(f"unknown env id {env_id!r} (known: {sorted(ENV_IDS.values())})")
-            self._b = _Batch(mode, num_envs, endpoint, timeout, server_path, token, kwargs)
+            self._b = _Batch(mode, num_envs, endpoint, timeout, server_path, token, kwargs, pin, transport)
             self.endpoint = self._b.conn.endpoint
             super().__init__(num_envs, self._b.observation_space, self._b.action_space)
             self._actions = None
@@ -135,8 +136,9 @@ class CpggymVectorEnv(gym.vector.VectorEnv):
     metadata = {"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP}
 
     def __init__(self, mode: str = "cpg", num_envs: int = 4, endpoint: Optional[str] = None, timeout: float = 120.0,
-                 server_path: Optional[str] = None, token: Optional[str] = None, **kwargs: Any):
-        self._b = _Batch(mode, num_envs, endpoint, timeout, server_path, token, kwargs)
+                 server_path: Optional[str] = None, token: Optional[str] = None, pin: Any = None,
+                 transport: str = "auto", **kwargs: Any):
+        self._b = _Batch(mode, num_envs, endpoint, timeout, server_path, token, kwargs, pin, transport)
         self.num_envs = num_envs
         self.single_observation_space = self._b.observation_space
         self.single_action_space = self._b.action_space
