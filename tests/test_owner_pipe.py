@@ -199,3 +199,29 @@ def test_vector_envs_take_the_link_too_and_step_many_gives_the_same_bits_over_bo
         finally:
             venv.close()
     assert all(np.array_equal(a, b) for a, b in zip(out["pipe"], out["zmq"]))
+
+
+def test_an_owner_that_sends_without_reading_neither_stalls_others_nor_grows_the_server():
+    srv, owner = open_server(None, 30.0, None, None, None, "pipe")
+    try:
+        h = owner.request(CPG)["env"]
+        owner.request({"cmd": "reset", "env": h, "seed": 0})
+        rss0 = _rss_kb(srv.proc.pid)
+        # 20 000 requests, never reading: the server must not block on the full reply
+        # pipe, and what it cannot deliver is capped (queue of 64, unread replies).
+        info = struct.pack("<I", len(m := msgpack.packb({"cmd": "info"}))) + m
+        sent = 0
+        deadline = time.monotonic() + 20
+        while sent < 20_000 and time.monotonic() < deadline:
+            try:
+                os.write(owner._wfd, info * 100)
+                sent += 100
+            except BlockingIOError:
+                time.sleep(0.001)
+        assert sent == 20_000, "the server stopped reading its pipe"
+        assert served(srv.endpoint), "a ZeroMQ client is still served meanwhile"
+        assert _rss_kb(srv.proc.pid) - rss0 < 64 * 1024
+        assert srv.proc.poll() is None
+    finally:
+        owner.close()
+        srv.stop()
