@@ -225,3 +225,32 @@ def test_an_owner_that_sends_without_reading_neither_stalls_others_nor_grows_the
     finally:
         owner.close()
         srv.stop()
+
+
+def test_an_idle_owner_keeps_its_envs_while_idle_zeromq_sessions_are_reclaimed():
+    from cpggym.server import EmbeddedServer
+    srv = EmbeddedServer(extra_args=["--idle-timeout", "0.3"], owner_pipe=True)
+    try:
+        r, w = srv.take_pipe()
+        owner = PipeConnection(srv.endpoint, r, w, timeout=30.0, alive=srv.dead)
+        h = owner.request(CPG)["env"]
+        owner.request({"cmd": "reset", "env": h, "seed": 0})
+        other = connect(srv.endpoint)
+        other.request(CPG)
+        assert other.request({"cmd": "info"})["envs"] == 2
+        time.sleep(2.5)  # the server sweeps idle sessions once a second
+        step(owner, h)
+        assert owner.request({"cmd": "info"})["envs"] == 1, "the idle ZeroMQ session went, the owner's stayed"
+        other.close()
+        owner.close()
+    finally:
+        srv.stop()
+
+
+def test_an_embedded_server_over_zeromq_gives_its_owner_a_long_idle_timeout():
+    srv, conn = open_server(None, 30.0, None, None, False, "zmq")
+    try:
+        assert conn.request({"cmd": "info"})["idle_timeout_s"] >= 24 * 3600
+    finally:
+        conn.close()
+        srv.stop()

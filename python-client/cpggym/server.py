@@ -199,9 +199,15 @@ class EmbeddedServer:
         self.endpoint = f"ipc://{self._dir}/server.sock"
         ready = Path(self._dir) / "ready"
         self._log = open(Path(self._dir) / "server.log", "w+b")
+        extra = list(extra_args or [])
         args = [str(self.binary), "serve", "--bind", self.endpoint, "--exit-with-parent", str(os.getpid()),
-                "--ready-file", str(ready)] + (["--pin-io", str(pin_cpu)] if pin_cpu is not None else []) \
-            + list(extra_args or [])
+                "--ready-file", str(ready)] + (["--pin-io", str(pin_cpu)] if pin_cpu is not None else [])
+        if not any(a.startswith("--idle-timeout") for a in extra):
+            # The server goes when its parent does, so its owner, over ZeroMQ too, should
+            # not lose its envs to a pause (a notebook left open): a week, not 5 minutes.
+            # Over the owner pipe the server knows when the owner is gone anyway.
+            args += ["--idle-timeout", str(7 * 24 * 3600)]
+        args += extra
         # The owner pipe: requests go down one pipe, replies come up the other. The
         # child's ends are closed here once it has them, so that either side sees the
         # other go as end of file.

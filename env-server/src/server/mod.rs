@@ -474,7 +474,9 @@ impl Server {
         let stale: Vec<Vec<u8>> = self
             .sessions
             .iter()
-            .filter(|(_, s)| s.busy.is_none() && s.queue.is_empty() && s.last_seen.elapsed() > timeout)
+            // The owner's pipe says itself when the owner is gone (end of file): an owner
+            // that is only idle, say a notebook left open, keeps its envs.
+            .filter(|(k, s)| s.busy.is_none() && s.queue.is_empty() && s.last_seen.elapsed() > timeout && k.as_slice() != pipe::PIPE_IDENTITY)
             .map(|(k, _)| k.clone())
             .collect();
         for k in stale {
