@@ -2,6 +2,7 @@
 for the client that started the server, over the server's owner pipe."""
 from __future__ import annotations
 
+import abc
 import os
 import select
 import struct
@@ -40,7 +41,7 @@ def next_spin(last_round_trip: float) -> float:
     return min(MAX_SPIN, 1.5 * last_round_trip)
 
 
-class _Session:
+class _Session(abc.ABC):
     """The request/reply discipline shared by both transports.
 
     Requests are answered in order, one at a time. A request that gets no answer within
@@ -65,20 +66,25 @@ class _Session:
 
     # The transport: bytes out, whether a reply is there within a time, bytes in, and
     # what to do about a reply that did not come.
+    @abc.abstractmethod
     def _send(self, data: bytes) -> None:
-        raise NotImplementedError
+        ...
 
+    @abc.abstractmethod
     def _ready(self, timeout_ms: int) -> bool:
-        raise NotImplementedError
+        ...
 
+    @abc.abstractmethod
     def _recv(self) -> bytes:
-        raise NotImplementedError
+        ...
 
+    @abc.abstractmethod
     def _abandon(self) -> None:
-        raise NotImplementedError
+        ...
 
+    @abc.abstractmethod
     def _is_open(self) -> bool:
-        raise NotImplementedError
+        ...
 
     def request(self, msg: dict, timeout: Optional[float] = None, spin: float = 0.0) -> dict:
         """Sends one request and returns the reply's fields; raises on an error reply.
@@ -120,8 +126,9 @@ class _Session:
             raise ServerError(err.get("code", "unknown"), err.get("message", str(reply)), self.endpoint)
         return reply
 
+    @abc.abstractmethod
     def close(self) -> None:
-        raise NotImplementedError
+        """Ends the session and releases the transport and the pin."""
 
     def __enter__(self):
         return self
