@@ -1,6 +1,7 @@
 """The Gymnasium environment: a cpggym-server env seen through a :class:`gymnasium.Env`."""
 from __future__ import annotations
 
+import os
 import time
 from typing import Any, Dict, Optional, Tuple
 
@@ -43,6 +44,8 @@ def open_server(endpoint: Optional[str], timeout: float, server_path: Optional[s
         raise ValueError(f"transport must be one of {TRANSPORTS}, got {transport!r}")
     if endpoint is not None and transport == "pipe":
         raise ValueError("transport='pipe' is for a private server: it cannot be used with an endpoint")
+    if transport == "pipe" and os.name != "posix":
+        raise ValueError("transport='pipe' needs a POSIX system (the server inherits the pipes); use 'zmq'")
     server = None
     cpu = None
     if endpoint is None:
