@@ -130,6 +130,11 @@ class _Session(abc.ABC):
     def close(self) -> None:
         """Ends the session and releases the transport and the pin."""
 
+    def _release_pin(self) -> None:
+        if self.pin is not None:
+            self.pin.release()
+            self.pin = None
+
     def __enter__(self):
         return self
 
@@ -188,9 +193,7 @@ class Connection(_Session):
         if self._own_ctx:
             self._ctx.term()
             self._own_ctx = False
-        if self.pin is not None:
-            self.pin.release()
-            self.pin = None
+        self._release_pin()
 
 
 _HEADER = struct.Struct("<I")
@@ -312,6 +315,4 @@ class PipeConnection(_Session):
                 except OSError:
                     pass
         self._rfd = self._wfd = None
-        if self.pin is not None:
-            self.pin.release()
-            self.pin = None
+        self._release_pin()

@@ -166,11 +166,12 @@ impl Server {
             None => None,
         };
         let owner_pipe = match cfg.owner_pipe {
-            // Replies the owner leaves unread are capped like a ROUTER's queue: 1000 messages.
-            Some((r, w)) => Some(
-                pipe::OwnerPipe::from_fds(r, w, cfg.max_message_bytes.max(0) as usize, (cfg.max_message_bytes.max(0) as usize).saturating_mul(4))
-                    .map_err(|e| anyhow::anyhow!("--owner-pipe {r},{w}: {e}"))?,
-            ),
+            Some((r, w)) => {
+                let max = cfg.max_message_bytes.max(0) as usize;
+                // Replies the owner leaves unread are capped at four largest messages'
+                // worth; past that they are dropped, as past a ROUTER's high-water mark.
+                Some(pipe::OwnerPipe::from_fds(r, w, max, max.saturating_mul(4)).map_err(|e| anyhow::anyhow!("--owner-pipe {r},{w}: {e}"))?)
+            }
             None => None,
         };
         let ctx = zmq::Context::new();
@@ -324,14 +325,7 @@ impl Server {
         }
         if closed {
             self.pipe = None;
-            if let Some(s) = self.sessions.remove(pipe::PIPE_IDENTITY) {
-                for h in s.envs.keys() {
-                    self.owners.remove(h);
-                }
-                if self.cfg.verbose {
-                    eprintln!("cpggym-server: the owner closed its pipe; its session with {} envs ended", s.envs.len());
-                }
-            }
+            self.end_session(pipe::PIPE_IDENTITY, "the owner closed its pipe, ending its session");
         }
     }
 
@@ -480,13 +474,18 @@ impl Server {
             .map(|(k, _)| k.clone())
             .collect();
         for k in stale {
-            if let Some(s) = self.sessions.remove(&k) {
-                for h in s.envs.keys() {
-                    self.owners.remove(h);
-                }
-                if self.cfg.verbose {
-                    eprintln!("cpggym-server: reclaimed an idle session with {} envs", s.envs.len());
-                }
+            self.end_session(&k, "reclaimed an idle session");
+        }
+    }
+
+    /// Drops a session with its envs.
+    fn end_session(&mut self, identity: &[u8], why: &str) {
+        if let Some(s) = self.sessions.remove(identity) {
+            for h in s.envs.keys() {
+                self.owners.remove(h);
+            }
+            if self.cfg.verbose {
+                eprintln!("cpggym-server: {why} with {} envs", s.envs.len());
             }
         }
     }

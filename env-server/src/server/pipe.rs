@@ -218,29 +218,12 @@ impl OwnerPipe {
 
     /// Queues one reply and writes what the pipe takes now.
     pub fn send(&mut self, payload: &[u8]) {
-        use std::io::Write;
         if self.closed || self.out.len() + HEADER + payload.len() > self.max_out {
             return;
         }
-        let framed = frame(payload);
-        let mut done = 0;
-        // The usual case, nothing queued: straight into the pipe, one system call.
-        while self.out.is_empty() && done < framed.len() {
-            match self.tx.write(&framed[done..]) {
-                Ok(0) => {
-                    self.closed = true;
-                    return;
-                }
-                Ok(n) => done += n,
-                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
-                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
-                Err(_) => {
-                    self.closed = true;
-                    return;
-                }
-            }
-        }
-        self.out.extend(&framed[done..]);
+        self.out.extend((payload.len() as u32).to_le_bytes());
+        self.out.extend(payload);
+        self.flush();
     }
 
     /// Writes queued replies until the pipe is full.
