@@ -48,6 +48,11 @@ impl InProcess {
         env.reset(Some(self.eval_seed))?;
         Ok(env.step(&to_f32(genome))?)
     }
+
+    /// Evaluates `genomes` in parallel and returns each full step result, in order.
+    pub fn evaluate_full(&self, genomes: &[Vec<f64>]) -> Result<Vec<cpggym_env::StepResult>> {
+        self.pool.install(|| genomes.par_iter().map(|g| self.evaluate_one(g)).collect())
+    }
 }
 
 impl Evaluator for InProcess {

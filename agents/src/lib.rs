@@ -5,6 +5,7 @@
 
 pub mod evaluate;
 pub mod experiment;
+pub mod fidelity;
 pub mod ga;
 pub mod gaitdata;
 pub mod preevolve;

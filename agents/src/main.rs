@@ -226,6 +226,33 @@ enum ExperimentCommand {
         #[command(flatten)]
         o: Overrides,
     },
+    /// The same genomes at several physics time steps: does the step change which gaits win?
+    Timestep {
+        /// Time steps (s), comma-separated.
+        #[arg(long, value_delimiter = ',', default_values_t = [0.001, 0.005, 0.01])]
+        dts: Vec<f64>,
+        /// Engines (`rapier`, `tree`), comma-separated; the first at the smallest step is
+        /// the reference. Default: the config's.
+        #[arg(long, value_delimiter = ',')]
+        engines: Vec<String>,
+        /// Uniform random genomes to include.
+        #[arg(long, default_value_t = 0)]
+        random: usize,
+        /// Evolved genomes (best.json) to include.
+        #[arg(long = "genome")]
+        genome_files: Vec<PathBuf>,
+        /// Run folders whose current population to include.
+        #[arg(long = "population-of")]
+        populations: Vec<PathBuf>,
+        /// Run config (preset, env overrides, evaluation seed).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Also write the report (summary.md, timestep.json) to this folder.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        #[command(flatten)]
+        o: Overrides,
+    },
 }
 
 fn load_reference(data: &[String], mapping: &std::path::Path, dt: f64) -> Result<cpggym_agents::gaitdata::Reference> {
@@ -585,6 +612,24 @@ fn run(cli: Cli) -> Result<()> {
                 let r = cpggym_agents::experiment::seeding(&cfg, &out)?;
                 println!("{}", cpggym_agents::experiment::markdown(&r));
                 println!("written to {}/summary.md, summary.json, curves.svg", out.display());
+            }
+            ExperimentCommand::Timestep { dts, engines, random, genome_files, populations, config, out, o } => {
+                let base = load(&config, &o)?;
+                let seed = base.ga.seed;
+                let engines = engines
+                    .iter()
+                    .map(|e| toml::Value::String(e.clone()).try_into::<cpggym_env::robot::Engine>().map_err(|_| anyhow::anyhow!("--engines: unknown engine `{e}` (expected rapier or tree)")))
+                    .collect::<Result<Vec<_>>>()?;
+                let cfg = cpggym_agents::fidelity::TimestepConfig { base, dts, engines, random, seed, genome_files, populations };
+                let r = cpggym_agents::fidelity::compare(&cfg)?;
+                let md = cpggym_agents::fidelity::markdown(&r);
+                println!("{md}");
+                if let Some(dir) = out {
+                    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+                    std::fs::write(dir.join("summary.md"), &md)?;
+                    std::fs::write(dir.join("timestep.json"), serde_json::to_string_pretty(&r)?)?;
+                    println!("written to {}/summary.md, timestep.json", dir.display());
+                }
             }
         },
     }

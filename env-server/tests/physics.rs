@@ -1,15 +1,16 @@
 //! Physics tests. Each asserts a physical fact that a wrong model would break.
 
-use cpggym_env::robot::{Robot, RobotModel, ServoParams, SimConfig, SimRobot, Support};
+use cpggym_env::robot::{Engine, Robot, RobotModel, ServoParams, SimConfig, SimRobot, Support};
 use cpggym_env::{Env, EnvConfig, Mode};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rapier3d::math::Vector;
 use std::sync::Arc;
 
-fn stand_cfg(support: Support) -> EnvConfig {
+fn stand_cfg(support: Support, engine: Engine) -> EnvConfig {
     let mut c = EnvConfig { mode: Mode::Cpg, gain: 0.0, ..Default::default() };
     c.sim.support = support;
+    c.sim.engine = engine;
     c
 }
 
@@ -46,9 +47,8 @@ fn total_mass_matches_the_facts_sheet() {
     }
 }
 
-#[test]
-fn stands_ten_seconds_unsupported_holding_neutral() {
-    let mut env = Env::new(stand_cfg(Support::None)).unwrap();
+fn stands_ten_seconds_unsupported_holding_neutral(engine: Engine) {
+    let mut env = Env::new(stand_cfg(Support::None, engine)).unwrap();
     env.reset(Some(1)).unwrap();
     let h0 = env.robot().unwrap().torso().position.z;
     let action = vec![0.0; env.action_space().len()];
@@ -61,9 +61,8 @@ fn stands_ten_seconds_unsupported_holding_neutral() {
     assert!(env.robot().unwrap().foot_contacts() == [true, true]);
 }
 
-#[test]
-fn a_hard_push_makes_it_fall_and_the_fall_is_detected() {
-    let mut env = Env::new(stand_cfg(Support::None)).unwrap();
+fn a_hard_push_makes_it_fall_and_the_fall_is_detected(engine: Engine) {
+    let mut env = Env::new(stand_cfg(Support::None, engine)).unwrap();
     env.reset(Some(1)).unwrap();
     let action = vec![0.0; env.action_space().len()];
     run(&mut env, &action, 0.5);
@@ -75,9 +74,8 @@ fn a_hard_push_makes_it_fall_and_the_fall_is_detected() {
     assert!(r.reward < 0.0, "a fall is penalised in the shaped reward");
 }
 
-#[test]
-fn a_gentle_push_is_absorbed() {
-    let mut env = Env::new(stand_cfg(Support::None)).unwrap();
+fn a_gentle_push_is_absorbed(engine: Engine) {
+    let mut env = Env::new(stand_cfg(Support::None, engine)).unwrap();
     env.reset(Some(1)).unwrap();
     let action = vec![0.0; env.action_space().len()];
     run(&mut env, &action, 0.5);
@@ -86,12 +84,11 @@ fn a_gentle_push_is_absorbed() {
     assert!(!r.terminated, "fell from a gentle push: {:?}", r.info);
 }
 
-#[test]
-fn joints_never_leave_their_limits() {
+fn joints_never_leave_their_limits(engine: Engine) {
     let model = Arc::new(RobotModel::bioloid().unwrap());
     let neutral: Vec<f32> = model.joints.iter().map(|j| j.stand).collect();
     let all: Vec<usize> = (0..18).collect();
-    let cfg = SimConfig { support: Support::Fixed, ..Default::default() };
+    let cfg = SimConfig { support: Support::Fixed, engine, ..Default::default() };
     let mut robot = SimRobot::new(model.clone(), cfg, &all, &neutral).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(7);
     let (mut q, mut qd) = (vec![0.0; 18], vec![0.0; 18]);
@@ -128,8 +125,7 @@ fn arm_gravity_torque(model: &RobotModel, q: &[f32]) -> f32 {
     tau
 }
 
-#[test]
-fn servo_torque_saturates_at_the_configured_limit() {
+fn servo_torque_saturates_at_the_configured_limit(engine: Engine) {
     let model = Arc::new(RobotModel::bioloid().unwrap());
     let neutral: Vec<f32> = model.joints.iter().map(|j| j.stand).collect();
     let sp = model.joint_index("r_shoulder_pitch").unwrap();
@@ -144,7 +140,7 @@ fn servo_torque_saturates_at_the_configured_limit() {
     assert!(full > 0.07 && full < 0.2, "arm torque at 1.5 rad: {full}");
     for (limit, expect_reach) in [(0.05f32, false), (1.5, true)] {
         let servo = ServoParams { torque_limit: limit, ..ServoParams::ax12a() };
-        let cfg = SimConfig { support: Support::Fixed, servo, ..Default::default() };
+        let cfg = SimConfig { support: Support::Fixed, servo, engine, ..Default::default() };
         let mut robot = SimRobot::new(model.clone(), cfg, &[sp], &neutral).unwrap();
         robot.set_targets(&[1.5]).unwrap();
         for _ in 0..1000 {
@@ -167,12 +163,11 @@ fn servo_torque_saturates_at_the_configured_limit() {
     }
 }
 
-#[test]
-fn servo_speed_is_limited() {
+fn servo_speed_is_limited(engine: Engine) {
     let model = Arc::new(RobotModel::bioloid().unwrap());
     let neutral: Vec<f32> = model.joints.iter().map(|j| j.stand).collect();
     let sp = model.joint_index("r_shoulder_pitch").unwrap();
-    let cfg = SimConfig { support: Support::Fixed, ..Default::default() };
+    let cfg = SimConfig { support: Support::Fixed, engine, ..Default::default() };
     let mut robot = SimRobot::new(model, cfg, &[sp], &neutral).unwrap();
     robot.set_targets(&[1.5]).unwrap();
     let (mut a, mut v) = ([0.0], [0.0]);
@@ -186,8 +181,9 @@ fn servo_speed_is_limited() {
     assert!(top > 3.0, "peak joint speed {top} rad/s: the servo barely moved");
 }
 
-fn random_genome_env(preset: &str, seed: u64, seconds: f64) -> (Env, Vec<f32>) {
+fn random_genome_env(preset: &str, seed: u64, seconds: f64, engine: Engine) -> (Env, Vec<f32>) {
     let mut cfg = EnvConfig::preset(preset).unwrap();
+    cfg.sim.engine = engine;
     cfg.genome = cpggym_env::cpg::GenomeKind::Full;
     cfg.episode_seconds = seconds;
     cfg.stop_on_fall = true;
@@ -197,10 +193,9 @@ fn random_genome_env(preset: &str, seed: u64, seconds: f64) -> (Env, Vec<f32>) {
     (env, genome)
 }
 
-#[test]
-fn rods4_catch_every_random_genome() {
+fn rods4_catch_every_random_genome(engine: Engine) {
     for seed in 0..4 {
-        let (mut env, genome) = random_genome_env("bioloid18-rods4", seed, 8.0);
+        let (mut env, genome) = random_genome_env("bioloid18-rods4", seed, 8.0, engine);
         env.reset(Some(seed)).unwrap();
         let r = env.step(&genome).unwrap();
         assert!(!r.info.fell, "seed {seed}: fell with rods4: {:?}", r.info.summary);
@@ -208,22 +203,20 @@ fn rods4_catch_every_random_genome() {
     }
 }
 
-#[test]
-fn without_support_random_genomes_mostly_fall() {
+fn without_support_random_genomes_mostly_fall(engine: Engine) {
     // The rods test above means something only if the same genomes do fall without them.
     let mut falls = 0;
     for seed in 0..4 {
-        let (mut env, genome) = random_genome_env("bioloid18-free", seed, 8.0);
+        let (mut env, genome) = random_genome_env("bioloid18-free", seed, 8.0, engine);
         env.reset(Some(seed)).unwrap();
         falls += env.step(&genome).unwrap().info.fell as usize;
     }
     assert!(falls >= 2, "only {falls} of 4 random genomes fell unsupported");
 }
 
-#[test]
-fn arm_keeps_the_torso_in_the_sagittal_plane() {
+fn arm_keeps_the_torso_in_the_sagittal_plane(engine: Engine) {
     for preset in ["bioloid8-arm", "bioloid18-arm"] {
-        let (mut env, genome) = random_genome_env(preset, 3, 5.0);
+        let (mut env, genome) = random_genome_env(preset, 3, 5.0, engine);
         env.reset(Some(3)).unwrap();
         let y0 = env.robot().unwrap().torso().position.y;
         let r = env.step(&genome).unwrap();
@@ -238,9 +231,8 @@ fn arm_keeps_the_torso_in_the_sagittal_plane() {
     }
 }
 
-#[test]
-fn physics_blow_up_ends_the_episode_with_an_error() {
-    let mut env = Env::new(stand_cfg(Support::None)).unwrap();
+fn physics_blow_up_ends_the_episode_with_an_error(engine: Engine) {
+    let mut env = Env::new(stand_cfg(Support::None, engine)).unwrap();
     env.reset(Some(0)).unwrap();
     env.robot_mut().unwrap().push(Vector::new(f32::NAN, 0.0, 0.0));
     let action = vec![0.0; env.action_space().len()];
@@ -252,6 +244,7 @@ fn physics_blow_up_ends_the_episode_with_an_error() {
     assert!(r.reward.is_finite());
     // In gait mode an errored episode scores at most 0.
     let mut g = EnvConfig { gain: 0.0, ..Default::default() };
+    g.sim.engine = engine;
     g.episode_seconds = 1.0;
     let mut genv = Env::new(g).unwrap();
     genv.reset(Some(0)).unwrap();
@@ -262,3 +255,29 @@ fn physics_blow_up_ends_the_episode_with_an_error() {
     env.reset(Some(0)).unwrap();
     assert!(!env.step(&action).unwrap().terminated);
 }
+
+fn same_seed_and_config_give_the_same_bits(engine: Engine) {
+    let run = || {
+        let (mut env, genome) = random_genome_env("bioloid18-free", 5, 3.0, engine);
+        env.reset(Some(5)).unwrap();
+        let r = env.step(&genome).unwrap();
+        (r.reward.to_bits(), r.obs.iter().map(|x| x.to_bits()).collect::<Vec<_>>(), r.info.summary.final_forward.to_bits(), r.info.sim_steps)
+    };
+    assert_eq!(run(), run());
+}
+
+/// Every physical fact above holds in both engines.
+macro_rules! in_each_engine {
+    ($($name:ident),* $(,)?) => {
+        mod rapier {
+            use super::*;
+            $(#[test] fn $name() { super::$name(Engine::Rapier) })*
+        }
+        mod tree {
+            use super::*;
+            $(#[test] fn $name() { super::$name(Engine::Tree) })*
+        }
+    };
+}
+
+in_each_engine!(same_seed_and_config_give_the_same_bits, stands_ten_seconds_unsupported_holding_neutral, a_hard_push_makes_it_fall_and_the_fall_is_detected, a_gentle_push_is_absorbed, joints_never_leave_their_limits, servo_torque_saturates_at_the_configured_limit, servo_speed_is_limited, rods4_catch_every_random_genome, without_support_random_genomes_mostly_fall, arm_keeps_the_torso_in_the_sagittal_plane, physics_blow_up_ends_the_episode_with_an_error);

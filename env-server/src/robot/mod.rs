@@ -1,14 +1,16 @@
 //! Robot backends. The environment drives any [`Robot`]: the rapier3d simulation here,
 //! or the real robot on a Dynamixel bus, with the same calls.
 
+pub mod articulated;
 pub mod model;
 pub mod servo;
 pub mod sim;
+mod sim_tree;
 pub mod support;
 
 pub use model::{PoseName, RobotModel};
 pub use servo::ServoParams;
-pub use sim::{JointModel, SimConfig, SimRobot};
+pub use sim::{Engine, JointModel, SimConfig, SimRobot};
 pub use support::{RodParams, Support};
 
 use rapier3d::math::{Rotation, Vector};

@@ -11,6 +11,7 @@
 use super::model::{PoseName, RobotModel};
 use super::servo::{ServoCommand, ServoParams};
 use super::support::{RodParams, Support};
+use super::sim_tree::TreeSim;
 use super::{Robot, RobotError, TorsoState};
 use rapier3d::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -41,7 +42,9 @@ pub struct SimConfig {
     pub weld_uncontrolled: bool,
     /// Pose the robot starts in, soles on the ground, at rest. Default `stand`.
     pub start_pose: PoseName,
-    /// How joints are simulated. Default `multibody` (see docs/benchmarks.md).
+    /// Physics engine. Default `rapier` (see docs/benchmarks.md).
+    pub engine: Engine,
+    /// How rapier simulates joints. Default `multibody` (see docs/benchmarks.md).
     pub joints: JointModel,
     /// Start angles per model joint, overriding `start_pose` for the driven joints. Not
     /// part of a config file: the environment sets it for reset noise.
@@ -62,6 +65,7 @@ impl Default for SimConfig {
             rods: RodParams::default(),
             weld_uncontrolled: true,
             start_pose: PoseName::Stand,
+            engine: Engine::Rapier,
             joints: JointModel::Multibody,
             start_angles: None,
         }
@@ -83,8 +87,26 @@ impl SimConfig {
         if !(self.restitution.is_finite() && (0.0..=1.0).contains(&self.restitution)) {
             return Err(format!("sim.restitution must be in [0, 1], got {}", self.restitution));
         }
+        if self.engine == Engine::Tree && self.self_collision {
+            return Err("sim.self_collision: the tree engine has no self-collision (use sim.engine = \"rapier\")".into());
+        }
+        if self.engine == Engine::Tree && self.joints != JointModel::Multibody {
+            return Err("sim.joints: impulse joints are rapier's; the tree engine is reduced-coordinate only".into());
+        }
         self.servo.validate().map_err(|e| format!("sim.servo: {e}"))
     }
+}
+
+/// Which physics engine simulates the robot.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Engine {
+    /// rapier3d: a multibody (or impulse joints) in a general rigid-body world.
+    #[default]
+    Rapier,
+    /// cpggym's own reduced-coordinate tree on flat ground ([`super::articulated`]):
+    /// the same robot, servo and supports, with sparse dynamics. No self-collision.
+    Tree,
 }
 
 /// Joint formulation.
@@ -119,8 +141,8 @@ enum JointRef {
     Impulse(ImpulseJointHandle),
 }
 
-/// The simulated robot.
-pub struct SimRobot {
+/// The robot in a rapier3d world.
+struct RapierSim {
     model: Arc<RobotModel>,
     cfg: SimConfig,
     world: PhysicsWorld,
@@ -146,12 +168,9 @@ fn align_x_to(axis: Vector) -> Rotation {
     Rotation::from_rotation_arc(Vector::X, axis)
 }
 
-impl SimRobot {
-    /// Builds the world: the robot in `cfg.start_pose` with its soles on the ground.
-    ///
-    /// `controlled` lists the joint indices the controller drives; every other joint holds
-    /// its `neutral` angle. `neutral` has one angle per model joint.
-    pub fn new(model: Arc<RobotModel>, cfg: SimConfig, controlled: &[usize], neutral: &[f32]) -> Result<Self, RobotError> {
+/// Start angles of every model joint (the start pose for driven joints, neutral for held
+/// ones) and the torso height that puts the lowest sole corner just above the ground.
+pub(crate) fn start_state(model: &RobotModel, cfg: &SimConfig, controlled: &[usize], neutral: &[f32]) -> Result<(Vec<f32>, f32), RobotError> {
         cfg.validate().map_err(RobotError::Config)?;
         if neutral.len() != model.joints.len() {
             return Err(RobotError::Config(format!("neutral pose has {} angles, the model {} joints", neutral.len(), model.joints.len())));
@@ -188,6 +207,17 @@ impl SimRobot {
             }
         }
         let start_height = -min_z + START_GAP;
+        Ok((start, start_height))
+}
+
+impl RapierSim {
+    /// Builds the world: the robot in `cfg.start_pose` with its soles on the ground.
+    ///
+    /// `controlled` lists the joint indices the controller drives; every other joint holds
+    /// its `neutral` angle. `neutral` has one angle per model joint.
+    pub fn new(model: Arc<RobotModel>, cfg: SimConfig, controlled: &[usize], neutral: &[f32]) -> Result<Self, RobotError> {
+        let is_controlled = |k: usize| controlled.contains(&k);
+        let (start, start_height) = start_state(&model, &cfg, controlled, neutral)?;
         let root = Pose::from_translation(Vector::new(0.0, 0.0, start_height));
         let poses = model.forward_kinematics(root, &start);
 
@@ -543,7 +573,7 @@ impl SimRobot {
     }
 }
 
-impl Robot for SimRobot {
+impl Robot for RapierSim {
     fn num_joints(&self) -> usize {
         self.actuators.len()
     }
@@ -616,21 +646,135 @@ impl Robot for SimRobot {
     }
 
     fn torques(&self, out: &mut [f32]) {
-        SimRobot::torques(self, out)
+        RapierSim::torques(self, out)
     }
 
     fn start_height(&self) -> f32 {
-        SimRobot::start_height(self)
+        RapierSim::start_height(self)
     }
 
     fn commanded(&self, out: &mut [f32]) {
         out.copy_from_slice(&self.goals);
     }
+}
 
+/// The simulated robot, in the configured engine.
+pub struct SimRobot {
+    engine: SimEngine,
+}
+
+enum SimEngine {
+    Rapier(Box<RapierSim>),
+    Tree(Box<TreeSim>),
+}
+
+/// Dispatches a call to the engine in use.
+macro_rules! with_engine {
+    ($self:expr, $s:ident => $body:expr) => {
+        match &$self.engine {
+            SimEngine::Rapier($s) => $body,
+            SimEngine::Tree($s) => $body,
+        }
+    };
+    (mut $self:expr, $s:ident => $body:expr) => {
+        match &mut $self.engine {
+            SimEngine::Rapier($s) => $body,
+            SimEngine::Tree($s) => $body,
+        }
+    };
+}
+
+impl SimRobot {
+    /// Builds the world: the robot in `cfg.start_pose` with its soles on the ground.
+    ///
+    /// `controlled` lists the joint indices the controller drives; every other joint holds
+    /// its `neutral` angle. `neutral` has one angle per model joint.
+    pub fn new(model: Arc<RobotModel>, cfg: SimConfig, controlled: &[usize], neutral: &[f32]) -> Result<Self, RobotError> {
+        let engine = match cfg.engine {
+            Engine::Rapier => SimEngine::Rapier(Box::new(RapierSim::new(model, cfg, controlled, neutral)?)),
+            Engine::Tree => SimEngine::Tree(Box::new(TreeSim::new(model, cfg, controlled, neutral)?)),
+        };
+        Ok(Self { engine })
+    }
+
+    /// The rapier world, for inspection, when rapier is the engine.
+    pub fn world(&self) -> Option<&PhysicsWorld> {
+        match &self.engine {
+            SimEngine::Rapier(s) => Some(s.world()),
+            SimEngine::Tree(_) => None,
+        }
+    }
+
+    /// The configuration in use.
+    pub fn config(&self) -> &SimConfig {
+        with_engine!(self, s => s.config())
+    }
+
+    /// The robot model.
+    pub fn model(&self) -> &RobotModel {
+        with_engine!(self, s => s.model())
+    }
+
+    /// Torso origin height at the start (m).
+    pub fn start_height(&self) -> f32 {
+        with_engine!(self, s => Robot::start_height(s.as_ref()))
+    }
+
+    /// Pushes the torso with an impulse (N·s) at its centre of mass, delivered as a force
+    /// over the next step. Not validated: a non-finite push is how tests provoke a
+    /// physics blow-up.
+    pub fn push(&mut self, impulse: Vector) {
+        with_engine!(mut self, s => s.push(impulse))
+    }
+
+    /// Angles of every model joint (rad), welded ones at their fixed angle.
+    pub fn all_joint_angles(&self) -> Vec<f32> {
+        with_engine!(self, s => s.all_joint_angles())
+    }
+
+    /// World pose of a link.
+    pub fn link_pose(&self, link: usize) -> Option<Pose> {
+        with_engine!(self, s => s.link_pose(link))
+    }
+}
+
+impl Robot for SimRobot {
+    fn num_joints(&self) -> usize {
+        with_engine!(self, s => s.num_joints())
+    }
+    fn set_targets(&mut self, targets: &[f32]) -> Result<(), RobotError> {
+        with_engine!(mut self, s => s.set_targets(targets))
+    }
+    fn step(&mut self) -> Result<(), RobotError> {
+        with_engine!(mut self, s => s.step())
+    }
+    fn dt(&self) -> f64 {
+        with_engine!(self, s => s.dt())
+    }
+    fn time(&self) -> f64 {
+        with_engine!(self, s => s.time())
+    }
+    fn joint_state(&self, q: &mut [f32], qd: &mut [f32]) {
+        with_engine!(self, s => s.joint_state(q, qd))
+    }
+    fn torso(&self) -> TorsoState {
+        with_engine!(self, s => s.torso())
+    }
+    fn foot_contacts(&self) -> [bool; 2] {
+        with_engine!(self, s => s.foot_contacts())
+    }
+    fn torques(&self, out: &mut [f32]) {
+        with_engine!(self, s => Robot::torques(s.as_ref(), out))
+    }
+    fn commanded(&self, out: &mut [f32]) {
+        with_engine!(self, s => s.commanded(out))
+    }
+    fn start_height(&self) -> f32 {
+        with_engine!(self, s => Robot::start_height(s.as_ref()))
+    }
     fn as_sim(&self) -> Option<&SimRobot> {
         Some(self)
     }
-
     fn as_sim_mut(&mut self) -> Option<&mut SimRobot> {
         Some(self)
     }
