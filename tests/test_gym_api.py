@@ -200,3 +200,27 @@ def test_pinning_can_be_turned_off(monkeypatch):
     env = gym.make("cpggym/BioloidCPG-v0", preset="bioloid8-arm")
     assert env.unwrapped._server.pin_cpu is None and os.sched_getaffinity(0) == before
     env.close()
+
+
+def test_the_tree_engine_is_a_make_kwarg_and_as_reproducible():
+    """`engine="tree"` selects our own engine through the protocol; it passes the
+    checker, repeats bit for bit, and is not rapier under another name."""
+    from gymnasium.utils.env_checker import check_env
+
+    def episode(engine):
+        env = gym.make("cpggym/BioloidGait-v0", engine=engine, **FAST)
+        try:
+            if engine == "tree":
+                check_env(env.unwrapped)
+                assert 'engine = "tree"' in env.unwrapped.config_toml
+            env.reset(seed=3)
+            genome = np.linspace(-0.5, 0.5, env.action_space.shape[0]).astype(np.float32)
+            obs, r, term, trunc, info = env.step(genome)
+            return obs.tobytes() + np.float64(r).tobytes()
+        finally:
+            env.close()
+
+    assert episode("tree") == episode("tree")
+    assert episode("tree") != episode("rapier")
+    with pytest.raises(Exception, match="engine"):
+        gym.make("cpggym/BioloidGait-v0", engine="physx", **FAST)

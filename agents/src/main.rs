@@ -38,6 +38,9 @@ struct Overrides {
     /// Environment overrides `key=value` (TOML values), e.g. `episode_seconds=10`.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     set: Vec<String>,
+    /// Physics engine, `rapier` or `tree` (config key `sim.engine`).
+    #[arg(long)]
+    engine: Option<String>,
     /// Seed the initial population with these best.json files.
     #[arg(long = "seed-genome")]
     seed_genome: Vec<PathBuf>,
@@ -155,6 +158,10 @@ enum Command {
         /// Seconds to play (default: the genome's episode length).
         #[arg(long)]
         seconds: Option<f64>,
+        /// Replay in this physics engine (`rapier` or `tree`) instead of the one the
+        /// genome was evolved in: does the gait survive the other engine's contacts?
+        #[arg(long)]
+        engine: Option<String>,
     },
 }
 
@@ -374,6 +381,10 @@ fn load(config: &Option<PathBuf>, o: &Overrides) -> Result<RunConfig> {
     for (k, v) in set {
         cfg.env.insert(k, v);
     }
+    if let Some(e) = &o.engine {
+        parse_engine(e).context("--engine")?;
+        cfg.env.insert("sim.engine".into(), toml::Value::String(e.clone()));
+    }
     cfg.seed_genomes.extend(o.seed_genome.iter().cloned());
     cfg.validate()?;
     Ok(cfg)
@@ -393,9 +404,16 @@ fn report(run: &Run) {
     );
 }
 
-fn replay(best: &std::path::Path, csv: &Option<PathBuf>) -> Result<()> {
+fn parse_engine(name: &str) -> Result<cpggym_env::robot::Engine> {
+    toml::Value::String(name.to_string()).try_into().map_err(|_| anyhow::anyhow!("unknown engine `{name}` (expected rapier or tree)"))
+}
+
+fn replay(best: &std::path::Path, csv: &Option<PathBuf>, engine: Option<cpggym_env::robot::Engine>) -> Result<()> {
     let b = read_best(best)?;
     let mut cfg = EnvConfig::from_toml(&b.env_config).map_err(|e| anyhow::anyhow!("env config in {}: {e}", best.display()))?;
+    if let Some(e) = engine {
+        cfg.sim.engine = e;
+    }
     // Replayed in cpg mode with zero modulation on the genome as the base network: the
     // same substeps as the gait-mode evaluation, observable one control period at a time.
     cfg.mode = Mode::Cpg;
@@ -566,16 +584,18 @@ fn run(cli: Cli) -> Result<()> {
                 seed = Some(dir.join("best.json"));
             }
         }
-        Command::Replay { best, csv, robot, port, baud, dxl_config, seconds } => match robot.as_str() {
+        Command::Replay { best, csv, robot, port, baud, dxl_config, seconds, engine } => match robot.as_str() {
             "sim" => {
+                let engine = engine.as_deref().map(parse_engine).transpose()?;
                 if port.is_some() || dxl_config.is_some() {
                     bail!("--port and --dxl-config need --robot dynamixel");
                 }
                 if seconds.is_some() {
                     bail!("--seconds applies to --robot dynamixel; the simulation replays the genome's episode");
                 }
-                replay(&best, &csv)?
+                replay(&best, &csv, engine)?
             }
+            "dynamixel" if engine.is_some() => bail!("--engine applies to the simulation, not --robot dynamixel"),
             "dynamixel" => replay_robot(&best, &csv, &port.context("--robot dynamixel needs --port (e.g. /dev/ttyUSB0)")?, baud, &dxl_config, seconds)?,
             other => bail!("--robot {other}: expected sim or dynamixel"),
         },
@@ -616,10 +636,7 @@ fn run(cli: Cli) -> Result<()> {
             ExperimentCommand::Timestep { dts, engines, random, genome_files, populations, config, out, o } => {
                 let base = load(&config, &o)?;
                 let seed = base.ga.seed;
-                let engines = engines
-                    .iter()
-                    .map(|e| toml::Value::String(e.clone()).try_into::<cpggym_env::robot::Engine>().map_err(|_| anyhow::anyhow!("--engines: unknown engine `{e}` (expected rapier or tree)")))
-                    .collect::<Result<Vec<_>>>()?;
+                let engines = engines.iter().map(|e| parse_engine(e).context("--engines")).collect::<Result<Vec<_>>>()?;
                 let cfg = cpggym_agents::fidelity::TimestepConfig { base, dts, engines, random, seed, genome_files, populations };
                 let r = cpggym_agents::fidelity::compare(&cfg)?;
                 let md = cpggym_agents::fidelity::markdown(&r);

@@ -152,3 +152,59 @@ fn remote_evaluation_through_servers_equals_in_process() {
     b.as_object_mut().unwrap().remove("config");
     assert_eq!(a, b);
 }
+
+#[test]
+fn the_tree_engine_runs_from_the_command_line_and_engine_names_are_checked() {
+    // A run in the tree engine is a different run from rapier's, and reproducible.
+    let (a, b, r) = (tmp("tree-a"), tmp("tree-b"), tmp("tree-rapier"));
+    evolve(&a, 2, &["--engine", "tree"]);
+    evolve(&b, 2, &["--engine", "tree", "--threads", "1"]);
+    evolve(&r, 2, &[]);
+    assert_eq!(deterministic_part(&a), deterministic_part(&b));
+    assert_ne!(history(&a), history(&r));
+    let cfg = std::fs::read_to_string(a.join("config.toml")).unwrap();
+    assert!(cfg.contains("tree"), "the engine is recorded in the run's config: {cfg}");
+
+    // Replaying in the other engine works, and says what it did.
+    let o = ga().arg("replay").arg(a.join("best.json")).args(["--engine", "rapier"]).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = ga().arg("replay").arg(a.join("best.json")).args(["--engine", "physx"]).output().unwrap();
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("physx"));
+    let o = ga().arg("evolve").arg("--out").arg(tmp("tree-bad")).args(SMALL).args(["--engine", "bullet"]).output().unwrap();
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("bullet"));
+    let o = ga().arg("evolve").arg("--out").arg(tmp("tree-selfcol")).args(SMALL).args(["--engine", "tree", "--set", "sim.self_collision=true"]).output().unwrap();
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("self_collision"));
+}
+
+#[test]
+fn the_timestep_experiment_compares_engines_and_steps_on_the_same_genomes() {
+    let run = tmp("ts-run");
+    evolve(&run, 1, &["--engine", "tree"]);
+    let out = tmp("ts-out");
+    let o = ga()
+        .args(["experiment", "timestep", "--preset", "bioloid8-arm", "--set", "episode_seconds=1.5", "--engines", "tree,rapier", "--dts", "0.002,0.005", "--random", "4"])
+        .arg("--population-of")
+        .arg(&run)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("timestep.json")).unwrap()).unwrap();
+    let s = r["summaries"].as_array().unwrap();
+    assert_eq!(s.len(), 4, "two engines × two steps");
+    assert_eq!(s[0]["engine"], "tree");
+    assert_eq!(s[0]["dt"], 0.002);
+    // The reference agrees with itself exactly; the genomes are the population plus the random ones.
+    assert_eq!(s[0]["spearman"], 1.0);
+    assert_eq!(s[0]["mean_abs_fitness_error"], 0.0);
+    assert_eq!(r["genomes"].as_array().unwrap().len(), 8 + 4);
+    // Another setting gives other numbers (else the comparison would be vacuous).
+    assert!(s.iter().skip(1).any(|x| x["mean_abs_fitness_error"].as_f64().unwrap() > 0.0));
+    assert!(std::fs::read_to_string(out.join("summary.md")).unwrap().contains("| Rapier | 0.005 |"));
+    // Genomes of the wrong length are refused by name.
+    let o = ga().args(["experiment", "timestep", "--preset", "bioloid18-rods4", "--random", "2"]).arg("--population-of").arg(&run).output().unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("genes") && err.contains("ts-run"), "{err}");
+}

@@ -3,7 +3,7 @@
 
 use anyhow::{Context, Result};
 use cpggym_env::cpg::{CpgParams, Network};
-use cpggym_env::robot::{JointModel, Support};
+use cpggym_env::robot::{Engine, JointModel, Support};
 use cpggym_env::{Env, EnvConfig};
 use serde::Serialize;
 use std::path::PathBuf;
@@ -27,6 +27,10 @@ pub struct BenchArgs {
     /// Joint formulation of the scenarios (the sweep always covers both).
     #[arg(long, default_value = "multibody")]
     pub joints: String,
+    /// Engine of the scenarios: `rapier`, `tree`, or `both` (each scenario in both,
+    /// interleaved, with the tree-over-rapier ratio).
+    #[arg(long, default_value = "rapier")]
+    pub engine: String,
     /// Also sweep time steps × solver iterations, with fidelity against a 1 kHz reference.
     #[arg(long)]
     pub sweep: bool,
@@ -42,6 +46,7 @@ pub struct BenchArgs {
 #[derive(Debug, Serialize)]
 struct Scenario {
     name: String,
+    engine: String,
     dof: usize,
     support: String,
     dt: f32,
@@ -54,6 +59,7 @@ struct Scenario {
 
 #[derive(Debug, Serialize)]
 struct Fidelity {
+    /// rapier's joint formulation, or `tree` for the tree engine.
     joints: String,
     dt: f32,
     iterations: usize,
@@ -100,6 +106,15 @@ fn config(dof: usize, support: Support, gain: f64, a: &BenchArgs) -> EnvConfig {
     c
 }
 
+fn engines(a: &BenchArgs) -> Result<Vec<Engine>> {
+    Ok(match a.engine.as_str() {
+        "rapier" => vec![Engine::Rapier],
+        "tree" => vec![Engine::Tree],
+        "both" => vec![Engine::Rapier, Engine::Tree],
+        other => anyhow::bail!("--engine {other}: expected rapier, tree or both"),
+    })
+}
+
 fn run_episode(cfg: EnvConfig, seconds: f64) -> Result<(f64, f64, bool)> {
     let mut cfg = cfg;
     cfg.episode_seconds = seconds;
@@ -114,15 +129,17 @@ fn run_episode(cfg: EnvConfig, seconds: f64) -> Result<(f64, f64, bool)> {
 
 fn scenario(name: &str, cfg: EnvConfig, seconds: f64) -> Result<Scenario> {
     let (dof, support, dt, it) = (cfg.dof, format!("{:?}", cfg.sim.support).to_lowercase(), cfg.sim.dt, cfg.sim.solver_iterations);
+    let engine = format!("{:?}", cfg.sim.engine).to_lowercase();
     let (sim, wall, fell) = run_episode(cfg, seconds)?;
-    Ok(Scenario { name: name.into(), dof, support, dt, iterations: it, sim_seconds: sim, wall_seconds: wall, sim_per_wall: sim / wall, fell })
+    Ok(Scenario { name: name.into(), engine, dof, support, dt, iterations: it, sim_seconds: sim, wall_seconds: wall, sim_per_wall: sim / wall, fell })
 }
 
 /// Joint trajectories of a CPG-driven 18-DoF robot on the fixed stand, sampled every 50 ms.
-fn trajectory(dt: f32, iterations: usize, joints: JointModel, seconds: f64) -> Result<(Vec<Vec<f32>>, f64, f64)> {
+fn trajectory(dt: f32, iterations: usize, joints: JointModel, engine: Engine, seconds: f64) -> Result<(Vec<Vec<f32>>, f64, f64)> {
     let mut cfg = EnvConfig { dof: 18, gain: 0.4, stop_on_fall: false, mode: cpggym_env::Mode::Cpg, control_hz: 20.0, ..Default::default() };
     cfg.sim.support = Support::Fixed;
     cfg.sim.joints = joints;
+    cfg.sim.engine = engine;
     cfg.sim.dt = dt;
     cfg.sim.solver_iterations = iterations;
     cfg.episode_seconds = seconds;
@@ -152,9 +169,10 @@ fn trajectory(dt: f32, iterations: usize, joints: JointModel, seconds: f64) -> R
     Ok((traj, seconds / wall, (err2 / count.max(1) as f64).sqrt()))
 }
 
-fn stand(dt: f32, iterations: usize, joints: JointModel) -> Result<(f64, f64)> {
+fn stand(dt: f32, iterations: usize, joints: JointModel, engine: Engine) -> Result<(f64, f64)> {
     let mut cfg = EnvConfig { gain: 0.0, stop_on_fall: false, episode_seconds: 10.0, ..Default::default() };
     cfg.sim.joints = joints;
+    cfg.sim.engine = engine;
     cfg.sim.dt = dt;
     cfg.sim.solver_iterations = iterations;
     let mut env = Env::new(cfg)?;
@@ -192,6 +210,7 @@ fn sine(dt: f32, iterations: usize, seconds: f64) -> Result<Scenario> {
     let fell = robot.torso().position.z < 0.6 * robot.start_height();
     Ok(Scenario {
         name: format!("sine-18dof-free@{:.0}Hz", 1.0 / dt),
+        engine: "rapier".into(),
         dof: 18,
         support: "none".into(),
         dt,
@@ -215,12 +234,19 @@ fn machine() -> String {
 /// Runs the benchmark.
 pub fn run(a: BenchArgs) -> Result<()> {
     let s = a.seconds;
-    let mut scenarios = vec![
-        scenario("stand-18dof-free", config(18, Support::None, 0.0, &a), s)?,
-        scenario("gait-18dof-rods4", config(18, Support::Rods4, 0.25, &a), s)?,
-        scenario("stand-8dof-arm", config(8, Support::Arm, 0.0, &a), s)?,
-        scenario("gait-8dof-arm", config(8, Support::Arm, 0.25, &a), s)?,
-    ];
+    let mut scenarios = Vec::new();
+    for (name, dof, support, gain) in [
+        ("stand-18dof-free", 18, Support::None, 0.0),
+        ("gait-18dof-rods4", 18, Support::Rods4, 0.25),
+        ("stand-8dof-arm", 8, Support::Arm, 0.0),
+        ("gait-8dof-arm", 8, Support::Arm, 0.25),
+    ] {
+        for e in engines(&a)? {
+            let mut c = config(dof, support, gain, &a);
+            c.sim.engine = e;
+            scenarios.push(scenario(name, c, s)?);
+        }
+    }
     let default_sim = cpggym_env::robot::SimConfig::default();
     let (dt, it) = (a.dt.unwrap_or(default_sim.dt), a.iterations.unwrap_or(default_sim.solver_iterations));
     scenarios.push(sine(dt, it, s)?);
@@ -263,23 +289,26 @@ pub fn run(a: BenchArgs) -> Result<()> {
     let mut sweep = Vec::new();
     if a.sweep {
         let secs = 3.0;
-        let (reference, _, _) = trajectory(0.001, 8, JointModel::Multibody, secs)?;
-        let (mb, imp) = (JointModel::Multibody, JointModel::Impulse);
+        let (reference, _, _) = trajectory(0.001, 8, JointModel::Multibody, Engine::Rapier, secs)?;
+        let (mb, imp, r, t) = (JointModel::Multibody, JointModel::Impulse, Engine::Rapier, Engine::Tree);
         let rows = [
-            (1.0 / 100.0, 1, mb),
-            (1.0 / 100.0, 2, mb),
-            (1.0 / 200.0, 1, mb),
-            (1.0 / 200.0, 2, mb),
-            (1.0 / 200.0, 4, mb),
-            (1.0 / 240.0, 4, mb),
-            (1.0 / 400.0, 2, mb),
-            (1.0 / 200.0, 8, imp),
-            (1.0 / 1000.0, 4, imp),
-            (1.0 / 2000.0, 4, imp),
+            (1.0 / 100.0, 1, mb, r),
+            (1.0 / 100.0, 2, mb, r),
+            (1.0 / 200.0, 1, mb, r),
+            (1.0 / 200.0, 2, mb, r),
+            (1.0 / 200.0, 4, mb, r),
+            (1.0 / 240.0, 4, mb, r),
+            (1.0 / 400.0, 2, mb, r),
+            (1.0 / 200.0, 8, imp, r),
+            (1.0 / 1000.0, 4, imp, r),
+            (1.0 / 2000.0, 4, imp, r),
+            (1.0 / 100.0, 1, mb, t),
+            (1.0 / 200.0, 1, mb, t),
+            (1.0 / 1000.0, 1, mb, t),
         ];
-        for (dt, it, joints) in rows {
+        for (dt, it, joints, engine) in rows {
             let dt = dt as f32;
-            let (traj, speed, vs_cmd) = trajectory(dt, it, joints, secs)?;
+            let (traj, speed, vs_cmd) = trajectory(dt, it, joints, engine, secs)?;
             let mut e2 = 0.0;
             let mut c = 0usize;
             for (a, b) in traj.iter().zip(&reference) {
@@ -288,9 +317,9 @@ pub fn run(a: BenchArgs) -> Result<()> {
                     c += 1;
                 }
             }
-            let (h, tilt) = stand(dt, it, joints)?;
+            let (h, tilt) = stand(dt, it, joints, engine)?;
             sweep.push(Fidelity {
-                joints: format!("{joints:?}").to_lowercase(),
+                joints: if engine == Engine::Tree { "tree".into() } else { format!("{joints:?}").to_lowercase() },
                 dt,
                 iterations: it,
                 sim_per_wall: speed,
@@ -353,9 +382,14 @@ fn compare_engines(a: &BenchArgs, ours: &[Scenario]) -> Result<Option<serde_json
 
 fn print_table(r: &Report) {
     println!("machine: {}", r.machine);
-    println!("{:<26} {:>4} {:>7} {:>8} {:>4} {:>12}", "scenario", "dof", "support", "dt", "it", "sim-s/wall-s");
+    println!("{:<26} {:>6} {:>4} {:>7} {:>8} {:>4} {:>12}", "scenario", "engine", "dof", "support", "dt", "it", "sim-s/wall-s");
     for s in &r.scenarios {
-        println!("{:<26} {:>4} {:>7} {:>8.5} {:>4} {:>12.1}", s.name, s.dof, s.support, s.dt, s.iterations, s.sim_per_wall);
+        println!("{:<26} {:>6} {:>4} {:>7} {:>8.5} {:>4} {:>12.1}", s.name, s.engine, s.dof, s.support, s.dt, s.iterations, s.sim_per_wall);
+    }
+    for t in r.scenarios.iter().filter(|s| s.engine == "tree") {
+        if let Some(ra) = r.scenarios.iter().find(|s| s.engine == "rapier" && s.name == t.name) {
+            println!("{}: tree / rapier = {:.2}", t.name, t.sim_per_wall / ra.sim_per_wall);
+        }
     }
     println!("parallel: {} envs on {} threads: {:.1} sim-s/wall-s in aggregate", r.parallel.envs, r.parallel.threads, r.parallel.aggregate_sim_per_wall);
     println!("CPG network (18 oscillators): {:.0} steps/s", r.cpg_steps_per_second);

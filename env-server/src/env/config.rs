@@ -130,8 +130,8 @@ impl EnvConfig {
     }
 
     /// A copy with `overrides` applied. Keys are config keys (`dof`, `sim.dt`, or a
-    /// nested table), plus shorthands: `support`, `friction` and `servo` (a preset name
-    /// or a table) go to `sim`, and `preset` names the starting preset. A bad key or
+    /// nested table), plus shorthands: `support`, `friction`, `restitution`,
+    /// `self_collision`, `engine` and `servo` (a preset name or a table) go to `sim`, and `preset` names the starting preset. A bad key or
     /// value is an error naming it.
     pub fn with_overrides(&self, overrides: &toml::Table) -> Result<Self, String> {
         let mut base = match overrides.get("preset") {
@@ -146,7 +146,7 @@ impl EnvConfig {
                 continue;
             }
             let (table_path, leaf, value): (Vec<&str>, &str, toml::Value) = match key.as_str() {
-                "support" | "friction" | "restitution" | "self_collision" => (vec!["sim"], key.as_str(), value.clone()),
+                "support" | "friction" | "restitution" | "self_collision" | "engine" => (vec!["sim"], key.as_str(), value.clone()),
                 // A number is a constant u0; a list is [level, amplitude, frequency].
                 "tonic" => match value {
                     toml::Value::Integer(_) | toml::Value::Float(_) => {

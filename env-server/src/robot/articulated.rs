@@ -350,7 +350,7 @@ impl ArticulatedWorld {
     }
 
     /// Advances one step with servo `targets` (rad), one per joint coordinate (ignored
-    /// where the stiffness is 0).
+    /// where the stiffness is 0; a missing one holds the joint where it is).
     pub fn step(&mut self, targets: &[f64]) {
         let dt = self.params.dt;
         let n = self.n;
@@ -414,9 +414,10 @@ impl ArticulatedWorld {
             let mut diag = dr.armature + dr.damping * dt;
             let mut tau = -dr.damping * qd;
             if dr.stiffness > 0.0 {
-                let drive = dr.stiffness * (targets[d] - q - dt * qd);
+                let target = targets.get(d).copied().unwrap_or(q);
+                let drive = dr.stiffness * (target - q - dt * qd);
                 if drive.abs() <= dr.torque_limit {
-                    tau += dr.stiffness * (targets[d] - q) - dr.stiffness * dt * qd;
+                    tau += dr.stiffness * (target - q) - dr.stiffness * dt * qd;
                     diag += dr.stiffness * dt * dt;
                 } else {
                     tau += dr.torque_limit.copysign(drive);

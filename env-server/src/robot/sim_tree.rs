@@ -263,6 +263,8 @@ impl Robot for TreeSim {
         TorsoState { position: p.as_vec3(), rotation: quat(r), linvel: v.as_vec3(), angvel: w.as_vec3() }
     }
 
+    /// A sole touches when its contacts carried load in the last step (rapier reports
+    /// contacts within its prediction distance; on a loaded sole the two agree).
     fn foot_contacts(&self) -> [bool; 2] {
         self.feet.map(|b| self.world.contact_impulse(b) > 0.0)
     }
