@@ -63,7 +63,8 @@ impl RunConfig {
         if self.endpoints.is_empty() {
             Ok(Box::new(InProcess::new(self.env_config()?, self.ga.eval_seed, self.threads)?))
         } else {
-            let per = (self.ga.population / self.endpoints.len()).clamp(1, 16);
+            // One batch per server and generation: each batch is a round trip and a straggler wait.
+            let per = self.ga.population.div_ceil(self.endpoints.len()).clamp(1, 64);
             Ok(Box::new(Servers::connect(&self.endpoints, &self.preset, &self.env, self.ga.eval_seed, per)?))
         }
     }
