@@ -45,6 +45,18 @@ pub struct BoxShape {
     pub pose: Pose,
 }
 
+impl BoxShape {
+    /// The eight corners in the box's own frame (centred, unrotated): map them with
+    /// `pose`, or with a link pose composed with it.
+    pub fn corners(&self) -> impl Iterator<Item = Vector> {
+        let [hx, hy, hz] = self.size.map(|s| s / 2.0);
+        (0..8).map(move |k| {
+            let sign = |bit: usize, h: f32| if k & bit == 0 { -h } else { h };
+            Vector::new(sign(4, hx), sign(2, hy), sign(1, hz))
+        })
+    }
+}
+
 /// One rigid link.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Link {

@@ -168,46 +168,55 @@ fn align_x_to(axis: Vector) -> Rotation {
     Rotation::from_rotation_arc(Vector::X, axis)
 }
 
+/// Takes new goals for the driven `joints`, clamped to their limits. A non-finite target
+/// keeps the previous goal rather than poisoning the solver.
+pub(crate) fn set_goals(model: &RobotModel, joints: &[usize], goals: &mut [f32], targets: &[f32]) -> Result<(), RobotError> {
+    if targets.len() != joints.len() {
+        return Err(RobotError::Config(format!("{} targets for {} joints", targets.len(), joints.len())));
+    }
+    for ((g, &t), &k) in goals.iter_mut().zip(targets).zip(joints) {
+        if t.is_finite() {
+            *g = model.joints[k].clamp(t);
+        }
+    }
+    Ok(())
+}
+
 /// Start angles of every model joint (the start pose for driven joints, neutral for held
 /// ones) and the torso height that puts the lowest sole corner just above the ground.
 pub(crate) fn start_state(model: &RobotModel, cfg: &SimConfig, controlled: &[usize], neutral: &[f32]) -> Result<(Vec<f32>, f32), RobotError> {
-        cfg.validate().map_err(RobotError::Config)?;
-        if neutral.len() != model.joints.len() {
-            return Err(RobotError::Config(format!("neutral pose has {} angles, the model {} joints", neutral.len(), model.joints.len())));
-        }
-        if let Some(&bad) = controlled.iter().find(|&&k| k >= model.joints.len()) {
-            return Err(RobotError::Config(format!("controlled joint index {bad} out of range")));
-        }
-        let is_controlled = |k: usize| controlled.contains(&k);
-        // Start angles: the start pose for driven joints, neutral for held ones.
-        let start: Vec<f32> = model
-            .joints
-            .iter()
-            .enumerate()
-            .map(|(k, j)| {
-                let driven = cfg.start_angles.as_ref().and_then(|a| a.get(k).copied()).unwrap_or_else(|| j.pose(cfg.start_pose));
-                j.clamp(if is_controlled(k) { driven } else { neutral[k] })
-            })
-            .collect();
+    cfg.validate().map_err(RobotError::Config)?;
+    if neutral.len() != model.joints.len() {
+        return Err(RobotError::Config(format!("neutral pose has {} angles, the model {} joints", neutral.len(), model.joints.len())));
+    }
+    if let Some(&bad) = controlled.iter().find(|&&k| k >= model.joints.len()) {
+        return Err(RobotError::Config(format!("controlled joint index {bad} out of range")));
+    }
+    let is_controlled = |k: usize| controlled.contains(&k);
+    // Start angles: the start pose for driven joints, neutral for held ones.
+    let start: Vec<f32> = model
+        .joints
+        .iter()
+        .enumerate()
+        .map(|(k, j)| {
+            let driven = cfg.start_angles.as_ref().and_then(|a| a.get(k).copied()).unwrap_or_else(|| j.pose(cfg.start_pose));
+            j.clamp(if is_controlled(k) { driven } else { neutral[k] })
+        })
+        .collect();
 
-        // Place the robot so that its lowest sole corner is just above z = 0.
-        let poses0 = model.forward_kinematics(Pose::identity(), &start);
-        let mut min_z = f32::INFINITY;
-        for (li, link) in model.links.iter().enumerate() {
-            for b in &link.boxes {
-                let [hx, hy, hz] = b.size.map(|s| s / 2.0);
-                for sx in [-hx, hx] {
-                    for sy in [-hy, hy] {
-                        for sz in [-hz, hz] {
-                            let p = (poses0[li] * b.pose).transform_point(Vector::new(sx, sy, sz));
-                            min_z = min_z.min(p.z);
-                        }
-                    }
-                }
+    // Place the robot so that its lowest sole corner is just above z = 0.
+    let poses0 = model.forward_kinematics(Pose::identity(), &start);
+    let mut min_z = f32::INFINITY;
+    for (li, link) in model.links.iter().enumerate() {
+        for b in &link.boxes {
+            let pose = poses0[li] * b.pose;
+            for p in b.corners() {
+                min_z = min_z.min(pose.transform_point(p).z);
             }
         }
-        let start_height = -min_z + START_GAP;
-        Ok((start, start_height))
+    }
+    let start_height = -min_z + START_GAP;
+    Ok((start, start_height))
 }
 
 impl RapierSim {
@@ -579,17 +588,8 @@ impl Robot for RapierSim {
     }
 
     fn set_targets(&mut self, targets: &[f32]) -> Result<(), RobotError> {
-        if targets.len() != self.actuators.len() {
-            return Err(RobotError::Config(format!("{} targets for {} joints", targets.len(), self.actuators.len())));
-        }
-        for ((g, &t), a) in self.goals.iter_mut().zip(targets).zip(&self.actuators) {
-            let j = &self.model.joints[a.joint];
-            // A non-finite target keeps the previous goal rather than poisoning the solver.
-            if t.is_finite() {
-                *g = j.clamp(t);
-            }
-        }
-        Ok(())
+        let joints: Vec<usize> = self.actuators.iter().map(|a| a.joint).collect();
+        set_goals(&self.model, &joints, &mut self.goals, targets)
     }
 
     fn step(&mut self) -> Result<(), RobotError> {

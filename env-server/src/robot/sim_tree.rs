@@ -5,7 +5,7 @@
 use super::articulated::{ArticulatedWorld, Body, ContactPoint, JointDrive, RootJoint, WorldParams};
 use super::model::RobotModel;
 use super::servo::ServoCommand;
-use super::sim::{start_state, SimConfig};
+use super::sim::{set_goals, start_state, SimConfig};
 use super::support::Support;
 use super::{Robot, RobotError, TorsoState};
 use rapier3d::glamx::{DQuat, DVec3};
@@ -85,18 +85,8 @@ impl TreeSim {
         let mut bodies = Vec::with_capacity(order.len());
         for &li in &order {
             let link = &model.links[li];
-            let mut points = Vec::new();
-            for b in &link.boxes {
-                let [hx, hy, hz] = b.size.map(|s| s / 2.0);
-                for sx in [-hx, hx] {
-                    for sy in [-hy, hy] {
-                        for sz in [-hz, hz] {
-                            let p = b.pose.transform_point(Vector::new(sx, sy, sz));
-                            points.push(ContactPoint { local: dvec(p), radius: 0.0, friction: cfg.friction as f64 });
-                        }
-                    }
-                }
-            }
+            let points: Vec<ContactPoint> =
+                link.boxes.iter().flat_map(|b| b.corners().map(|p| b.pose.transform_point(p))).map(|p| ContactPoint { local: dvec(p), radius: 0.0, friction: cfg.friction as f64 }).collect();
             let (parent, origin, dof, axis) = match joint_of_link[li] {
                 None => (None, (DVec3::ZERO, DQuat::IDENTITY), None, DVec3::X),
                 Some(ji) => {
@@ -209,16 +199,7 @@ impl Robot for TreeSim {
     }
 
     fn set_targets(&mut self, targets: &[f32]) -> Result<(), RobotError> {
-        if targets.len() != self.actuated.len() {
-            return Err(RobotError::Config(format!("{} targets for {} joints", targets.len(), self.actuated.len())));
-        }
-        for ((g, &t), &k) in self.goals.iter_mut().zip(targets).zip(&self.actuated) {
-            // A non-finite target keeps the previous goal rather than poisoning the solver.
-            if t.is_finite() {
-                *g = self.model.joints[k].clamp(t);
-            }
-        }
-        Ok(())
+        set_goals(&self.model, &self.actuated, &mut self.goals, targets)
     }
 
     fn step(&mut self) -> Result<(), RobotError> {
