@@ -1,9 +1,9 @@
 //! Does the physics time step change which gaits win? The same genomes are evaluated at
 //! several `sim.dt`; the finest is the reference. What matters to a GA is not each
 //! fitness value but the order it puts genomes in, so the report gives the rank
-//! correlation with the reference, the fitness error, whether falls agree, and the
-//! "regret" of trusting the coarse step: how good, at the reference step, the genome is
-//! that the coarse step ranks best.
+//! correlation with the reference, the fitness error, whether falls agree, and what
+//! trusting a setting costs: how good, at the reference, the genome is that the setting
+//! ranks best.
 
 use crate::evaluate::{Evaluator, InProcess};
 use crate::ga::GaState;
@@ -69,7 +69,7 @@ pub struct DtSummary {
     pub fall_agreement: f64,
     /// Reference fitness of the genome this step ranks best, over the best reference
     /// fitness (1: the coarse step picks the true best).
-    pub regret_ratio: f64,
+    pub picked_ratio: f64,
 }
 
 /// The comparison.
@@ -171,7 +171,7 @@ pub fn compare(cfg: &TimestepConfig) -> Result<TimestepReport> {
                 mean_abs_fitness_error: fit.iter().zip(&reference).map(|(a, b)| (a - b).abs()).sum::<f64>() / n,
                 rms_distance_error: (genomes.iter().map(|g| (g.distance[i] - g.distance[0]).powi(2)).sum::<f64>() / n).sqrt(),
                 fall_agreement: genomes.iter().filter(|g| g.fell[i] == g.fell[0]).count() as f64 / n,
-                regret_ratio: reference[pick] / best_ref,
+                picked_ratio: reference[pick] / best_ref,
             }
         })
         .collect();
@@ -197,7 +197,7 @@ pub fn markdown(r: &TimestepReport) -> String {
             d.mean_abs_fitness_error,
             d.rms_distance_error,
             100.0 * d.fall_agreement,
-            d.regret_ratio
+            d.picked_ratio
         ));
     }
     s

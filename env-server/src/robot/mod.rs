@@ -1,5 +1,6 @@
-//! Robot backends. The environment drives any [`Robot`]: the rapier3d simulation here,
-//! or the real robot on a Dynamixel bus, with the same calls.
+//! Robot backends. The environment drives any [`Robot`]: the simulation (in rapier3d or
+//! in our own tree engine, [`articulated`]), or the real robot on a Dynamixel bus, with
+//! the same calls.
 
 pub mod articulated;
 pub mod model;

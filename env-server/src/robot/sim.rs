@@ -1,6 +1,9 @@
-//! The simulated Bioloid: a rapier3d world built from a [`RobotModel`].
+//! The simulated Bioloid, built from a [`RobotModel`] in the configured engine
+//! ([`SimConfig::engine`]): a rapier3d world here, or cpggym's own tree engine
+//! (`sim_tree.rs`). [`SimRobot`] is either; the configuration, start state and goal
+//! handling are shared.
 //!
-//! The robot is one reduced-coordinate multibody. A probe here found that multibody
+//! In rapier the robot is one reduced-coordinate multibody. A probe here found that multibody
 //! joints stay upright and track their targets at any time step, where impulse joints
 //! needed about 2 kHz substeps and still sagged; reduced coordinates also carry the
 //! servo's armature exactly, which maximal coordinates cannot. The support arm is
