@@ -139,8 +139,9 @@ enum Command {
     Replay {
         /// A best.json.
         best: PathBuf,
-        /// Write a per-step trajectory to this CSV: torso pose and joint angles in
-        /// simulation; commanded and measured joint angles on the robot.
+        /// Write a per-step trajectory to this CSV: torso pose, joint angles and the
+        /// commanded goals (`cmd_*`) in simulation; commanded and measured joint angles
+        /// on the robot.
         #[arg(long)]
         csv: Option<PathBuf>,
         /// `sim` (default) or `dynamixel`.
@@ -429,6 +430,7 @@ fn replay(best: &std::path::Path, csv: &Option<PathBuf>, engine: Option<cpggym_e
             let mut f = std::io::BufWriter::new(std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?);
             let mut header = vec!["t", "x", "y", "z", "qw", "qx", "qy", "qz"].into_iter().map(String::from).collect::<Vec<_>>();
             header.extend(names.iter().cloned());
+            header.extend(names.iter().map(|n| format!("cmd_{n}")));
             writeln!(f, "{}", header.join(","))?;
             Some(f)
         }
@@ -436,6 +438,7 @@ fn replay(best: &std::path::Path, csv: &Option<PathBuf>, engine: Option<cpggym_e
     };
     let mut q = vec![0.0f32; names.len()];
     let mut qd = vec![0.0f32; names.len()];
+    let mut cmd = vec![0.0f32; names.len()];
     loop {
         let r = env.step(&zeros)?;
         if let (Some(f), Some(robot)) = (out.as_mut(), env.robot()) {
@@ -444,6 +447,8 @@ fn replay(best: &std::path::Path, csv: &Option<PathBuf>, engine: Option<cpggym_e
             let mut row = vec![r.info.time, t.position.x as f64, t.position.y as f64, t.position.z as f64];
             row.extend([t.rotation.w, t.rotation.x, t.rotation.y, t.rotation.z].map(|v| v as f64));
             row.extend(q.iter().map(|&v| v as f64));
+            robot.commanded(&mut cmd);
+            row.extend(cmd.iter().map(|&v| v as f64));
             writeln!(f, "{}", row.iter().map(|v| v.to_string()).collect::<Vec<_>>().join(","))?;
         }
         if r.terminated || r.truncated {

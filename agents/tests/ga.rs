@@ -62,6 +62,9 @@ fn best_fitness_never_decreases_and_outputs_are_written() {
     assert!(text.contains(&format!("{:.5}", best["fitness"].as_f64().unwrap())), "{text}");
     let csv = std::fs::read_to_string(d.join("t.csv")).unwrap();
     assert!(csv.starts_with("t,x,y,z,qw,qx,qy,qz,r_shoulder_pitch"));
+    // The commanded goals ride along, for replaying the gait in another engine.
+    let header = csv.lines().next().unwrap();
+    assert!(header.contains(",cmd_r_shoulder_pitch,") && header.split(',').count() == 8 + 2 * 8, "{header}");
     assert!(csv.lines().count() > 100);
 }
 
