@@ -17,40 +17,13 @@ import csv
 import json
 import math
 import pathlib
-import xml.etree.ElementTree as ET
+import sys
 
 HERE = pathlib.Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+from compare_engines import mujoco_model  # noqa: E402  (the same model as the speed comparison)
+
 SPEED, MARGIN = 6.2, 0.005
-
-
-def build(urdf_text, dt, height):
-    import mujoco
-
-    urdf_text = urdf_text.replace("<robot name=\"bioloid_typea\">",
-                                  "<robot name=\"bioloid_typea\"><mujoco><compiler discardvisual=\"false\" fusestatic=\"false\" balanceinertia=\"true\"/></mujoco>")
-    m = mujoco.MjModel.from_xml_string(urdf_text)
-    path = "/tmp/cpggym_bioloid_arbiter.xml"
-    mujoco.mj_saveLastXML(path, m)
-    root = ET.parse(path).getroot()
-    wb = root.find("worldbody")
-    torso = wb.find("body")
-    torso.set("pos", f"0 0 {height}")
-    torso.insert(0, ET.Element("freejoint", name="root"))
-    ET.SubElement(wb, "geom", name="floor", type="plane", size="20 20 0.1", friction="1 0.005 0.0001")
-    opt = root.find("option")
-    if opt is None:
-        opt = ET.SubElement(root, "option")
-    opt.set("timestep", str(dt))
-    default = root.find("default")
-    if default is None:
-        default = ET.SubElement(root, "default")
-    ET.SubElement(default, "joint", armature="0.01", damping="0.242")
-    act = ET.SubElement(root, "actuator")
-    names = [j.get("name") for j in root.iter("joint") if j.get("name") and j.tag == "joint"]
-    for n in names:
-        ET.SubElement(act, "position", joint=n, kp="9", forcerange="-1.5 1.5", forcelimited="true")
-    model = mujoco.MjModel.from_xml_string(ET.tostring(root, encoding="unicode"))
-    return model, mujoco.MjData(model)
 
 
 def main():
@@ -69,7 +42,7 @@ def main():
     goals = [[float(r["cmd_" + j]) for j in joints] for r in rows]
     start = [float(rows[0][j]) for j in joints]
     h0 = float(rows[0]["z"])
-    model, data = build(pathlib.Path(a.urdf).read_text(), a.dt, h0)
+    model, data = mujoco_model(pathlib.Path(a.urdf).read_text(), a.dt, h0, floor="20 20 0.1")
     act_joint = [model.joint(model.actuator_trnid[i][0]).name for i in range(model.nu)]
     missing = set(joints) - set(act_joint)
     if missing:

@@ -29,7 +29,9 @@ def target(name, t):
     return q
 
 
-def run_mujoco(urdf_text, seconds, dt):
+def mujoco_model(urdf_text, dt, height=0.289, floor="5 5 0.1"):
+    """Our URDF in MuJoCo with a free joint at `height`, a floor, and the AX-12A as
+    position actuators (kp 9, clamped at 1.5 N m) with joint damping and armature."""
     import mujoco
 
     # MuJoCo's URDF compiler drops collision-only links' geoms unless told otherwise.
@@ -42,9 +44,9 @@ def run_mujoco(urdf_text, seconds, dt):
     root = tree.getroot()
     wb = root.find("worldbody")
     torso = wb.find("body")
-    torso.set("pos", "0 0 0.289")
+    torso.set("pos", f"0 0 {height}")
     torso.insert(0, ET.Element("freejoint", name="root"))
-    ET.SubElement(wb, "geom", name="floor", type="plane", size="5 5 0.1", friction="1 0.005 0.0001")
+    ET.SubElement(wb, "geom", name="floor", type="plane", size=floor, friction="1 0.005 0.0001")
     opt = root.find("option")
     if opt is None:
         opt = ET.SubElement(root, "option")
@@ -59,7 +61,13 @@ def run_mujoco(urdf_text, seconds, dt):
         ET.SubElement(act, "position", joint=n, kp="9", forcerange="-1.5 1.5", forcelimited="true")
     xml = ET.tostring(root, encoding="unicode")
     model = mujoco.MjModel.from_xml_string(xml)
-    data = mujoco.MjData(model)
+    return model, mujoco.MjData(model)
+
+
+def run_mujoco(urdf_text, seconds, dt):
+    import mujoco
+
+    model, data = mujoco_model(urdf_text, dt)
     jn = [model.joint(model.actuator_trnid[i][0]).name for i in range(model.nu)]
     for i, n in enumerate(jn):
         data.qpos[model.jnt_qposadr[model.joint(n).id]] = stand_angle(n)
