@@ -155,6 +155,8 @@ struct RapierSim {
     ground: ColliderHandle,
     /// Actuated joints, in the order of `controlled` given at construction.
     actuators: Vec<Actuator>,
+    /// Model joint index of each actuator, for goal setting on the control path.
+    actuated: Vec<usize>,
     /// Servoed joints that the controller does not drive (held at neutral), if not welded.
     holders: Vec<(Actuator, f32)>,
     goals: Vec<f32>,
@@ -374,6 +376,7 @@ impl RapierSim {
             command: ServoCommand::new(&actuators.iter().map(|a| start[a.joint]).collect::<Vec<_>>()),
             hold_command: ServoCommand::new(&holders.iter().map(|h| h.1).collect::<Vec<_>>()),
             hold_goals: holders.iter().map(|h| h.1).collect(),
+            actuated: actuators.iter().map(|a| a.joint).collect(),
             actuators,
             holders,
             links,
@@ -591,8 +594,7 @@ impl Robot for RapierSim {
     }
 
     fn set_targets(&mut self, targets: &[f32]) -> Result<(), RobotError> {
-        let joints: Vec<usize> = self.actuators.iter().map(|a| a.joint).collect();
-        set_goals(&self.model, &joints, &mut self.goals, targets)
+        set_goals(&self.model, &self.actuated, &mut self.goals, targets)
     }
 
     fn step(&mut self) -> Result<(), RobotError> {
