@@ -101,7 +101,7 @@ impl SimConfig {
 }
 
 /// Which physics engine simulates the robot.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum Engine {
     /// rapier3d: a multibody (or impulse joints) in a general rigid-body world.
