@@ -21,7 +21,7 @@ done
 for engine in rapier tree; do
   run "fixed/$engine/cpg" --preset bioloid18-free --set "sim.engine=\"$engine\"" --set 'sim.support="fixed"' --set 'mode="cpg"' --steps 40 --seed 1
   run "unwelded8/$engine/cpg" --preset bioloid8-arm --set "sim.engine=\"$engine\"" --set sim.weld_uncontrolled=false --set 'mode="cpg"' --steps 40 --seed 2
-  run "ideal-servo/$engine/cpg" --preset bioloid18-rods4 --set "sim.engine=\"$engine\"" --set 'sim.servo="ideal"' --set 'mode="cpg"' --steps 40 --seed 4
+  run "ideal-servo/$engine/cpg" --preset bioloid18-rods4 --set "sim.engine=\"$engine\"" --set 'servo="ideal"' --set 'mode="cpg"' --steps 40 --seed 4
   run "noise-dt/$engine/gait" --preset bioloid18-rods2 --set "sim.engine=\"$engine\"" --set reset_noise=0.05 --set sim.dt=0.002 --set episode_seconds=3 --steps 3 --seed 7
   run "full-genome/$engine/gait" --preset bioloid8-arm --set "sim.engine=\"$engine\"" --set 'genome="full"' --set 'fitness="gait"' --set episode_seconds=4 --steps 2 --seed 9
 done
