@@ -108,10 +108,33 @@ pub struct StepResult {
     pub info: Info,
 }
 
+/// What an episode drives: a simulation built for it, or hardware that outlives it.
+enum Driven {
+    Sim(Box<SimRobot>),
+    Hardware(Box<dyn Robot>),
+}
+
+impl std::ops::Deref for Driven {
+    type Target = dyn Robot;
+    fn deref(&self) -> &(dyn Robot + 'static) {
+        match self {
+            Driven::Sim(s) => s.as_ref(),
+            Driven::Hardware(h) => h.as_ref(),
+        }
+    }
+}
+
+impl std::ops::DerefMut for Driven {
+    fn deref_mut(&mut self) -> &mut (dyn Robot + 'static) {
+        match self {
+            Driven::Sim(s) => s.as_mut(),
+            Driven::Hardware(h) => h.as_mut(),
+        }
+    }
+}
+
 struct Episode {
-    robot: Box<dyn Robot>,
-    /// The robot is hardware that outlives episodes.
-    hardware: bool,
+    robot: Driven,
     network: Network,
     summary: EpisodeSummary,
     start_x: f64,
@@ -209,7 +232,7 @@ impl Env {
 
     /// Whether this env drives a hardware robot.
     pub fn is_hardware(&self) -> bool {
-        self.hardware.is_some() || self.episode.as_ref().is_some_and(|e| e.hardware)
+        self.hardware.is_some() || self.episode.as_ref().is_some_and(|e| matches!(e.robot, Driven::Hardware(_)))
     }
 
     /// Indices (in model order) of the driven joints.
@@ -308,22 +331,19 @@ impl Env {
             }
             sim_cfg.start_angles = Some(start);
         }
-        if let Some(ep) = self.episode.take() {
-            if ep.hardware {
-                self.hardware = Some(ep.robot);
-            }
+        if let Some(Episode { robot: Driven::Hardware(hw), .. }) = self.episode.take() {
+            self.hardware = Some(hw);
         }
-        let hardware = self.hardware.is_some();
-        let robot: Box<dyn Robot> = match self.hardware.take() {
+        let robot = match self.hardware.take() {
             Some(mut hw) => match hw.restart(&self.neutral) {
-                Ok(()) => hw,
+                Ok(()) => Driven::Hardware(hw),
                 Err(e) => {
                     // Kept, so that close() (or drop) still switches its torque off.
                     self.hardware = Some(hw);
                     return Err(e.into());
                 }
             },
-            None => Box::new(SimRobot::new(self.model.clone(), sim_cfg, &self.controlled, &neutral_all)?),
+            None => Driven::Sim(Box::new(SimRobot::new(self.model.clone(), sim_cfg, &self.controlled, &neutral_all)?)),
         };
         let network = Network::new(self.base.clone()).map_err(EnvError::Config)?;
         let torso = robot.torso();
@@ -334,7 +354,6 @@ impl Env {
             ..Default::default()
         };
         self.episode = Some(Episode {
-            hardware,
             start_x: torso.position.x as f64,
             start_y: torso.position.y as f64,
             robot,
@@ -579,17 +598,23 @@ impl Env {
 
     /// The simulated robot of the current episode, for inspection and replay tools.
     pub fn robot(&self) -> Option<&SimRobot> {
-        self.episode.as_ref().and_then(|e| e.robot.as_sim())
+        match self.episode.as_ref().map(|e| &e.robot) {
+            Some(Driven::Sim(s)) => Some(s),
+            _ => None,
+        }
     }
 
     /// Mutable access to the simulated robot (e.g. to push it).
     pub fn robot_mut(&mut self) -> Option<&mut SimRobot> {
-        self.episode.as_mut().and_then(|e| e.robot.as_sim_mut())
+        match self.episode.as_mut().map(|e| &mut e.robot) {
+            Some(Driven::Sim(s)) => Some(s),
+            _ => None,
+        }
     }
 
     /// The robot of the current episode, whatever the backend.
     pub fn backend(&self) -> Option<&dyn Robot> {
-        self.episode.as_ref().map(|e| e.robot.as_ref())
+        self.episode.as_ref().map(|e| &*e.robot)
     }
 
     /// The CPG network of the current episode.

@@ -1,17 +1,15 @@
-//! Robot backends. The environment drives any [`Robot`]: the simulation (in rapier3d or
-//! in our own tree engine, [`articulated`]), or the real robot on a Dynamixel bus, with
-//! the same calls.
+//! Robot backends. The environment drives any [`Robot`]: the simulation ([`SimRobot`],
+//! in rapier3d or in our own tree engine: see [`engine`]), or the real robot on a
+//! Dynamixel bus, with the same calls.
 
-pub mod articulated;
+pub mod engine;
 pub mod model;
 pub mod servo;
-pub mod sim;
-mod sim_tree;
 pub mod support;
 
+pub use engine::{Engine, JointModel, SimConfig, SimRobot};
 pub use model::{PoseName, RobotModel};
 pub use servo::ServoParams;
-pub use sim::{Engine, JointModel, SimConfig, SimRobot};
 pub use support::{RodParams, Support};
 
 use rapier3d::math::{Rotation, Vector};
@@ -104,13 +102,5 @@ pub trait Robot: Send {
     /// default this is an error.
     fn restart(&mut self, _neutral: &[f32]) -> Result<(), RobotError> {
         Err(RobotError::Config("this backend is rebuilt for every episode, not restarted".into()))
-    }
-    /// The simulation behind this backend, if it is one.
-    fn as_sim(&self) -> Option<&SimRobot> {
-        None
-    }
-    /// Mutable access to the simulation, if it is one.
-    fn as_sim_mut(&mut self) -> Option<&mut SimRobot> {
-        None
     }
 }

@@ -1,16 +1,30 @@
-//! The simulated Bioloid in cpggym's own tree engine ([`super::articulated`]): the same
-//! model, start pose, servo, supports and rods as the rapier world, built as one
-//! reduced-coordinate tree on flat ground.
+//! The tree backend: cpggym's own articulated-body engine, the robot as one kinematic
+//! tree in reduced coordinates standing on a flat ground.
+//!
+//! Why our own: rapier's multibody builds its mass matrix densely, every link's
+//! Jacobian over all 24 DoF, and that alone was half of every step (docs/benchmarks.md).
+//! Here a link's Jacobian has only the columns of its ancestors' joints and the root,
+//! and everything the Bioloid needs is all there is: revolute joints with armature and
+//! an implicit AX-12A servo, joint limits, and point contacts of boxes and rod tips
+//! against the plane z = 0 with Coulomb friction.
+//!
+//! The engine itself is split by concept: [`world`] (the tree, its state and one step),
+//! `kinematics` (poses, Jacobians and velocities down the tree), `dynamics` (mass
+//! matrix, bias forces, the servo drives and the factorisation) and `contact` (contact
+//! and limit rows, solved by projected Gauss–Seidel). This file builds the Bioloid in it.
 
-use super::articulated::{ArticulatedWorld, Body, ContactPoint, JointDrive, RootJoint, WorldParams};
-use super::model::RobotModel;
-use super::servo::ServoCommand;
-use super::sim::{set_goals, start_state, SimConfig};
-use super::support::Support;
-use super::{Robot, RobotError, TorsoState};
+mod contact;
+mod dynamics;
+mod kinematics;
+pub mod world;
+
+pub use world::{Body, ContactPoint, JointDrive, RootJoint, World, WorldParams};
+
+use super::{Backend, BlowUp, Setup};
+use crate::robot::support::Support;
+use crate::robot::{RobotError, TorsoState};
 use rapier3d::glamx::{DQuat, DVec3};
 use rapier3d::math::{Pose, Rotation, Vector};
-use std::sync::Arc;
 
 fn dvec(v: Vector) -> DVec3 {
     v.as_dvec3()
@@ -25,10 +39,10 @@ fn quat(r: DQuat) -> Rotation {
 }
 
 /// The robot in the tree engine.
-pub(crate) struct TreeSim {
-    model: Arc<RobotModel>,
-    cfg: SimConfig,
-    world: ArticulatedWorld,
+pub struct TreeEngine {
+    /// Physics step (s).
+    dt: f32,
+    world: World,
     /// Tree body of each model link.
     body_of_link: Vec<usize>,
     /// DoF of each model joint; `None` when welded.
@@ -36,26 +50,18 @@ pub(crate) struct TreeSim {
     /// Start angle of every model joint (what a welded joint keeps).
     start: Vec<f32>,
     /// Driven joints (model indices), in the controller's order.
-    actuated: Vec<usize>,
-    /// Servoed joints the controller does not drive, held at neutral.
+    driven: Vec<usize>,
+    /// Servoed joints the controller does not drive, held at their start angle.
     held: Vec<usize>,
-    goals: Vec<f32>,
-    hold_goals: Vec<f32>,
-    command: ServoCommand,
-    hold_command: ServoCommand,
     /// Servo target per DoF, handed to the engine.
     targets: Vec<f64>,
     feet: [usize; 2],
-    time: f64,
-    start_height: f32,
-    pending_push: Vector,
 }
 
-impl TreeSim {
-    /// Builds the tree: the robot in `cfg.start_pose` with its soles on the ground.
-    pub fn new(model: Arc<RobotModel>, cfg: SimConfig, controlled: &[usize], neutral: &[f32]) -> Result<Self, RobotError> {
-        let (start, start_height) = start_state(&model, &cfg, controlled, neutral)?;
-        let is_controlled = |k: usize| controlled.contains(&k);
+impl TreeEngine {
+    /// Builds the tree: the robot in its start pose with its soles on the ground.
+    pub fn build(setup: &Setup<'_>) -> Result<Self, RobotError> {
+        let (model, cfg, start, start_height) = (setup.model, setup.cfg, setup.start, setup.start_height);
         let servo = cfg.servo;
 
         // Parents before children: breadth first from the root link.
@@ -91,7 +97,7 @@ impl TreeSim {
                 None => (None, (DVec3::ZERO, DQuat::IDENTITY), None, DVec3::X),
                 Some(ji) => {
                     let j = &model.joints[ji];
-                    let welded = !is_controlled(ji) && cfg.weld_uncontrolled;
+                    let welded = setup.is_welded(ji);
                     let axis = dvec(j.axis);
                     let mut rot = dquat(j.origin.rotation);
                     let dof = if welded {
@@ -128,63 +134,24 @@ impl TreeSim {
             Support::Fixed => RootJoint::Fixed,
         };
         let params = WorldParams { dt: cfg.dt as f64, gravity: DVec3::new(0.0, 0.0, -9.81), restitution: cfg.restitution as f64 };
-        let world = ArticulatedWorld::new(bodies, drives, root, params, DVec3::new(0.0, 0.0, start_height as f64), DQuat::IDENTITY, q0.clone()).map_err(RobotError::Config)?;
+        let world = World::new(bodies, drives, root, params, DVec3::new(0.0, 0.0, start_height as f64), DQuat::IDENTITY, q0.clone()).map_err(RobotError::Config)?;
 
         let foot = |name: &str| model.link_index(name).map(|li| body_of_link[li]).ok_or_else(|| RobotError::Config(format!("model has no link {name}")));
         let feet = [foot("r_foot")?, foot("l_foot")?];
-        let actuated: Vec<usize> = controlled.to_vec();
-        let held: Vec<usize> = (0..model.joints.len()).filter(|&k| !is_controlled(k) && !cfg.weld_uncontrolled).collect();
-        let goals: Vec<f32> = actuated.iter().map(|&k| start[k]).collect();
-        let hold_goals: Vec<f32> = held.iter().map(|&k| start[k]).collect();
         Ok(Self {
-            command: ServoCommand::new(&goals),
-            hold_command: ServoCommand::new(&hold_goals),
-            goals,
-            hold_goals,
-            actuated,
-            held,
+            dt: cfg.dt,
+            driven: setup.driven.to_vec(),
+            held: setup.held.to_vec(),
             targets: q0,
             dof_of_joint,
             body_of_link,
-            start,
+            start: start.to_vec(),
             feet,
             world,
-            cfg,
-            model,
-            time: 0.0,
-            start_height,
-            pending_push: Vector::ZERO,
         })
     }
 
-    /// The configuration in use.
-    pub fn config(&self) -> &SimConfig {
-        &self.cfg
-    }
-
-    /// The robot model.
-    pub fn model(&self) -> &RobotModel {
-        &self.model
-    }
-
-    /// Pushes the torso with an impulse (N·s), delivered as a force over the next step.
-    pub fn push(&mut self, impulse: Vector) {
-        self.pending_push += impulse;
-    }
-
-    /// Angles of every model joint (rad), welded ones at their fixed angle.
-    pub fn all_joint_angles(&self) -> Vec<f32> {
-        let q = self.world.joint_angles();
-        self.dof_of_joint.iter().zip(&self.start).map(|(d, &s)| d.map_or(s, |d| q[d] as f32)).collect()
-    }
-
-    /// World pose of a link.
-    pub fn link_pose(&self, link: usize) -> Option<Pose> {
-        let b = *self.body_of_link.get(link)?;
-        let (p, r) = self.world.body_pose(b);
-        Some(Pose::from_parts(p.as_vec3(), quat(r)))
-    }
-
+    /// Angle and rate of model joint `k` (a welded one at its start angle, at rest).
     fn joint(&self, k: usize) -> (f32, f32) {
         match self.dof_of_joint[k] {
             Some(d) => (self.world.joint_angles()[d] as f32, self.world.joint_rates()[d] as f32),
@@ -193,49 +160,37 @@ impl TreeSim {
     }
 }
 
-impl Robot for TreeSim {
-    fn num_joints(&self) -> usize {
-        self.actuated.len()
-    }
-
-    fn set_targets(&mut self, targets: &[f32]) -> Result<(), RobotError> {
-        set_goals(&self.model, &self.actuated, &mut self.goals, targets)
-    }
-
-    fn step(&mut self) -> Result<(), RobotError> {
-        let dt = self.cfg.dt;
-        let servo = self.cfg.servo;
-        self.command.advance(&self.goals, &servo, dt);
-        self.hold_command.advance(&self.hold_goals, &servo, dt);
-        for (&k, &c) in self.actuated.iter().zip(&self.command.current).chain(self.held.iter().zip(&self.hold_command.current)) {
+impl Backend for TreeEngine {
+    fn step(&mut self, driven: &[f32], held: &[f32], push: Vector) -> Result<(), BlowUp> {
+        for (&k, &c) in self.driven.iter().zip(driven).chain(self.held.iter().zip(held)) {
             if let Some(d) = self.dof_of_joint[k] {
                 self.targets[d] = c as f64;
             }
         }
-        let push = std::mem::replace(&mut self.pending_push, Vector::ZERO);
         if push != Vector::ZERO {
-            self.world.apply_force(0, dvec(push) / dt as f64);
+            self.world.apply_force(0, dvec(push) / self.dt as f64);
         }
         self.world.step(&self.targets);
-        self.time += dt as f64;
-        if !self.world.is_finite() {
-            return Err(RobotError::PhysicsBlowUp { time: self.time });
+        if self.world.is_finite() {
+            Ok(())
+        } else {
+            Err(BlowUp)
         }
-        Ok(())
     }
 
-    fn dt(&self) -> f64 {
-        self.cfg.dt as f64
+    fn driven_joint(&self, i: usize) -> (f32, f32) {
+        self.driven.get(i).map_or((f32::NAN, f32::NAN), |&k| self.joint(k))
     }
 
-    fn time(&self) -> f64 {
-        self.time
+    fn all_joint_angles(&self) -> Vec<f32> {
+        let q = self.world.joint_angles();
+        self.dof_of_joint.iter().zip(&self.start).map(|(d, &s)| d.map_or(s, |d| q[d] as f32)).collect()
     }
 
-    fn joint_state(&self, q: &mut [f32], qd: &mut [f32]) {
-        for (i, &k) in self.actuated.iter().enumerate() {
-            (q[i], qd[i]) = self.joint(k);
-        }
+    fn link_pose(&self, link: usize) -> Option<Pose> {
+        let b = *self.body_of_link.get(link)?;
+        let (p, r) = self.world.body_pose(b);
+        Some(Pose::from_parts(p.as_vec3(), quat(r)))
     }
 
     fn torso(&self) -> TorsoState {
@@ -248,20 +203,5 @@ impl Robot for TreeSim {
     /// contacts within its prediction distance; on a loaded sole the two agree).
     fn foot_contacts(&self) -> [bool; 2] {
         self.feet.map(|b| self.world.contact_impulse(b) > 0.0)
-    }
-
-    fn torques(&self, out: &mut [f32]) {
-        for (i, &k) in self.actuated.iter().enumerate() {
-            let (q, qd) = self.joint(k);
-            out[i] = self.cfg.servo.torque(self.command.current[i] - q, qd);
-        }
-    }
-
-    fn commanded(&self, out: &mut [f32]) {
-        out.copy_from_slice(&self.goals);
-    }
-
-    fn start_height(&self) -> f32 {
-        self.start_height
     }
 }

@@ -1,0 +1,404 @@
+//! The rapier3d backend: the robot as one reduced-coordinate multibody in a general
+//! rigid-body world.
+//!
+//! A probe here found that multibody joints stay upright and track their targets at any
+//! time step, where impulse joints needed about 2 kHz substeps and still sagged; reduced
+//! coordinates also carry the servo's armature exactly, which maximal coordinates cannot.
+//! The support arm is part of the same multibody (an exact x–z–pitch joint to the
+//! world); rods are extra colliders on the torso.
+
+use super::{Backend, BlowUp, JointModel, Setup};
+use crate::robot::model::RobotModel;
+use crate::robot::servo::ServoParams;
+use crate::robot::support::Support;
+use crate::robot::{RobotError, TorsoState};
+use rapier3d::prelude::*;
+use std::sync::Arc;
+
+const GROUND: Group = Group::GROUP_1;
+const ROBOT: Group = Group::GROUP_2;
+const RODS: Group = Group::GROUP_3;
+
+/// Which joint each actuated DoF is and where to find it in the multibody.
+#[derive(Debug, Clone)]
+struct Actuator {
+    joint: usize,
+    handle: JointRef,
+}
+
+/// A joint in either formulation.
+#[derive(Debug, Clone, Copy)]
+enum JointRef {
+    Multibody(MultibodyJointHandle),
+    Impulse(ImpulseJointHandle),
+}
+
+/// The robot in a rapier3d world.
+pub struct RapierEngine {
+    model: Arc<RobotModel>,
+    /// Physics step (s).
+    dt: f32,
+    /// Servo stiffness, torque limit and damping, applied as joint motors every step.
+    servo: ServoParams,
+    world: PhysicsWorld,
+    links: Vec<RigidBodyHandle>,
+    torso: RigidBodyHandle,
+    feet: [ColliderHandle; 2],
+    ground: ColliderHandle,
+    /// Driven joints, in the controller's order.
+    actuators: Vec<Actuator>,
+    /// Servoed joints that the controller does not drive (held at their start angle).
+    holders: Vec<Actuator>,
+    /// Start angle of every model joint: what a welded one keeps.
+    start: Vec<f32>,
+}
+
+fn align_x_to(axis: Vector) -> Rotation {
+    Rotation::from_rotation_arc(Vector::X, axis)
+}
+
+impl RapierEngine {
+    /// Builds the world: the robot in its start pose with its soles on the ground.
+    pub fn build(setup: &Setup<'_>) -> Result<Self, RobotError> {
+        let (model, cfg, start, start_height) = (setup.model, setup.cfg, setup.start, setup.start_height);
+        let root = Pose::from_translation(Vector::new(0.0, 0.0, start_height));
+        let poses = model.forward_kinematics(root, start);
+
+        let mut world = PhysicsWorld::new();
+        world.gravity = Vector::new(0.0, 0.0, -9.81);
+        world.integration_parameters.dt = cfg.dt;
+        world.integration_parameters.num_solver_iterations = cfg.solver_iterations;
+
+        // Ground: a large thin box whose top face is z = 0.
+        let ground_body = world.insert_body(RigidBodyBuilder::fixed());
+        let ground = world.insert_collider(
+            ColliderBuilder::cuboid(50.0, 50.0, 0.05)
+                .translation(Vector::new(0.0, 0.0, -0.05))
+                .friction(cfg.friction)
+                .restitution(cfg.restitution)
+                .collision_groups(InteractionGroups::new(GROUND, ROBOT | RODS, InteractionTestMode::And)),
+            Some(ground_body),
+        );
+
+        let robot_filter = if cfg.self_collision { GROUND | ROBOT } else { GROUND };
+        let torso_fixed = cfg.support == Support::Fixed;
+        let mut links = Vec::with_capacity(model.links.len());
+        for (li, link) in model.links.iter().enumerate() {
+            let builder = if li == 0 && torso_fixed { RigidBodyBuilder::fixed() } else { RigidBodyBuilder::dynamic() };
+            let body = builder
+                .pose(poses[li])
+                .can_sleep(false)
+                .additional_mass_properties(MassProperties::new(link.com, link.mass, link.inertia));
+            let h = world.insert_body(body);
+            for b in &link.boxes {
+                let [hx, hy, hz] = b.size.map(|s| s / 2.0);
+                world.insert_collider(
+                    ColliderBuilder::cuboid(hx, hy, hz)
+                        .position(b.pose)
+                        .density(0.0)
+                        .friction(cfg.friction)
+                        .restitution(cfg.restitution)
+                        .collision_groups(InteractionGroups::new(ROBOT, robot_filter, InteractionTestMode::And)),
+                    Some(h),
+                );
+            }
+            links.push(h);
+        }
+        let torso = links[0];
+
+        // Rods: massless capsules on the torso that only meet the ground.
+        for tip in cfg.support.rod_tips(&cfg.rods, start_height) {
+            let (a, b) = (Vector::from(tip.a), Vector::from(tip.b));
+            // A zero-length capsule is degenerate for the contact generator: use a ball.
+            let shape = if a == b {
+                ColliderBuilder::ball(cfg.rods.tip_radius).translation(a)
+            } else {
+                ColliderBuilder::capsule_from_endpoints(a, b, cfg.rods.tip_radius)
+            };
+            world.insert_collider(
+                shape
+                    .density(0.0)
+                    .friction(cfg.rods.friction)
+                    .friction_combine_rule(CoefficientCombineRule::Min)
+                    .collision_groups(InteractionGroups::new(RODS, GROUND, InteractionTestMode::And)),
+                Some(torso),
+            );
+        }
+
+        // The support arm: a world anchor with an exact x, z, pitch joint to the torso.
+        if cfg.support == Support::Arm {
+            let anchor = world.insert_body(RigidBodyBuilder::fixed());
+            let arm = GenericJointBuilder::new(JointAxesMask::LIN_Y | JointAxesMask::ANG_X | JointAxesMask::ANG_Z)
+                .local_frame1(root)
+                .local_frame2(Pose::identity())
+                .contacts_enabled(false)
+                .build();
+            match cfg.joints {
+                JointModel::Multibody => {
+                    world.insert_multibody_joint(anchor, torso, arm).ok_or_else(|| RobotError::Config("could not attach the support arm".into()))?;
+                }
+                JointModel::Impulse => {
+                    world.insert_impulse_joint(anchor, torso, arm);
+                }
+            }
+        }
+
+        let servo = cfg.servo;
+        let mut actuators = Vec::new();
+        let mut holders = Vec::new();
+        let mut handles = vec![None; model.joints.len()];
+        // Insert parent before child: the model guarantees a tree; iterate until all placed.
+        let mut placed = vec![false; model.links.len()];
+        placed[0] = true;
+        while placed.iter().any(|p| !p) {
+            for (k, j) in model.joints.iter().enumerate() {
+                if !placed[j.parent] || placed[j.child] {
+                    continue;
+                }
+                placed[j.child] = true;
+                let align = align_x_to(j.axis);
+                let weld = setup.is_welded(k);
+                // Impulse joints have no multibody damping: the back-EMF goes in the motor.
+                let motor_damping = if cfg.joints == JointModel::Impulse { servo.damping } else { 0.0 };
+                let data = if weld {
+                    GenericJointBuilder::new(JointAxesMask::LOCKED_FIXED_AXES)
+                        .local_frame1(j.origin * Pose::from_rotation(Rotation::from_axis_angle(j.axis, start[k])))
+                        .local_frame2(Pose::identity())
+                        .contacts_enabled(false)
+                        .build()
+                } else {
+                    GenericJointBuilder::new(JointAxesMask::LOCKED_REVOLUTE_AXES)
+                        .local_frame1(j.origin * Pose::from_rotation(align))
+                        .local_frame2(Pose::from_rotation(align))
+                        .limits(JointAxis::AngX, [j.lower, j.upper])
+                        .motor_model(JointAxis::AngX, MotorModel::ForceBased)
+                        .motor_position(JointAxis::AngX, start[k], servo.stiffness, motor_damping)
+                        .motor_max_force(JointAxis::AngX, servo.torque_limit)
+                        .contacts_enabled(false)
+                        .build()
+                };
+                handles[k] = Some(match cfg.joints {
+                    JointModel::Multibody => JointRef::Multibody(
+                        world
+                            .insert_multibody_joint(links[j.parent], links[j.child], data)
+                            .ok_or_else(|| RobotError::Config(format!("could not insert joint {}", j.name)))?,
+                    ),
+                    JointModel::Impulse => JointRef::Impulse(world.insert_impulse_joint(links[j.parent], links[j.child], data)),
+                });
+            }
+        }
+        for &k in setup.driven {
+            let handle = handles[k].ok_or_else(|| RobotError::Config("missing joint handle".into()))?;
+            actuators.push(Actuator { joint: k, handle });
+        }
+        for &k in setup.held {
+            let handle = handles[k].ok_or_else(|| RobotError::Config("missing joint handle".into()))?;
+            holders.push(Actuator { joint: k, handle });
+        }
+
+        let mut sim = Self {
+            feet: [ColliderHandle::invalid(); 2],
+            ground,
+            actuators,
+            holders,
+            links,
+            torso,
+            world,
+            dt: cfg.dt,
+            servo,
+            model: model.clone(),
+            start: start.to_vec(),
+        };
+        sim.set_initial_coordinates(start, &handles)?;
+        sim.set_armature(&handles);
+        sim.feet = [sim.foot_collider("r_foot")?, sim.foot_collider("l_foot")?];
+        Ok(sim)
+    }
+
+    fn foot_collider(&self, name: &str) -> Result<ColliderHandle, RobotError> {
+        let li = self.model.link_index(name).ok_or_else(|| RobotError::Config(format!("model has no link {name}")))?;
+        let body = &self.world.bodies[self.links[li]];
+        body.colliders().first().copied().ok_or_else(|| RobotError::Config(format!("link {name} has no collider")))
+    }
+
+    /// Writes the start angles into the multibody's generalized coordinates, so its own
+    /// forward kinematics agrees with where the bodies were placed.
+    fn set_initial_coordinates(&mut self, start: &[f32], handles: &[Option<JointRef>]) -> Result<(), RobotError> {
+        let mut disp: Vec<(MultibodyJointHandle, f32)> = Vec::new();
+        for (k, h) in handles.iter().enumerate() {
+            if let Some(JointRef::Multibody(h)) = h {
+                let (mb, link_id) = self.world.multibody_joints.get(*h).ok_or_else(|| RobotError::Config("stale joint handle".into()))?;
+                if let Some(link) = mb.link(link_id) {
+                    if link.joint().ndofs() == 1 {
+                        disp.push((*h, start[k]));
+                    }
+                }
+            }
+        }
+        for (h, q) in disp {
+            if let Some((mb, link_id)) = self.world.multibody_joints.get_mut(h) {
+                if let Some(link) = mb.link_mut(link_id) {
+                    link.joint.apply_displacement(&[q]);
+                }
+            }
+        }
+        let bodies = &mut self.world.bodies;
+        let mbs: Vec<MultibodyIndex> = self
+            .links
+            .iter()
+            .filter_map(|&b| self.world.multibody_joints.rigid_body_link(b).map(|l| l.multibody))
+            .collect();
+        let mut done = Vec::new();
+        for mi in mbs {
+            if done.contains(&mi) {
+                continue;
+            }
+            done.push(mi);
+            if let Some(mb) = self.world.multibody_joints.get_multibody_mut(mi) {
+                mb.forward_kinematics(bodies, true);
+                mb.update_rigid_bodies(bodies, true);
+            }
+        }
+        Ok(())
+    }
+
+    /// Armature and back-EMF damping per revolute DoF. The damping is rapier's implicit
+    /// joint damping, outside the motor's torque clamp, as back-EMF is outside the
+    /// amplifier's saturation: the unloaded joint tops out at torque_limit / damping.
+    fn set_armature(&mut self, handles: &[Option<JointRef>]) {
+        let arm = self.servo.armature;
+        let damping = self.servo.damping;
+        for h in handles.iter().flatten().filter_map(|h| match h {
+            JointRef::Multibody(h) => Some(h),
+            JointRef::Impulse(_) => None,
+        }) {
+            if let Some((mb, link_id)) = self.world.multibody_joints.get_mut(*h) {
+                let (assembly, ndofs) = match mb.link(link_id) {
+                    Some(l) => (l.assembly_id(), l.joint().ndofs()),
+                    None => continue,
+                };
+                if ndofs == 1 {
+                    mb.armature_mut()[assembly] = arm;
+                    mb.damping_mut()[assembly] = damping;
+                }
+            }
+        }
+    }
+
+    /// Rapier's own joint angle and rate of a multibody joint.
+    fn joint_coord(&self, h: JointRef) -> (f32, f32) {
+        match h {
+            JointRef::Multibody(h) => match self.world.multibody_joints.get(h) {
+                Some((mb, id)) => match mb.link(id) {
+                    Some(link) => (link.joint().coords()[3], mb.joint_velocity(link)[0]),
+                    None => (f32::NAN, f32::NAN),
+                },
+                None => (f32::NAN, f32::NAN),
+            },
+            JointRef::Impulse(h) => {
+                let Some(j) = self.world.impulse_joints.get(h) else { return (f32::NAN, f32::NAN) };
+                let (b1, b2) = (&self.world.bodies[j.body1()], &self.world.bodies[j.body2()]);
+                let f1 = *b1.position() * j.data.local_frame1;
+                let f2 = *b2.position() * j.data.local_frame2;
+                // The relative rotation is about the frames' shared x axis.
+                let rel = f1.rotation.inverse() * f2.rotation;
+                let angle = 2.0 * rel.x.atan2(rel.w);
+                let angle = (angle + std::f32::consts::PI).rem_euclid(std::f32::consts::TAU) - std::f32::consts::PI;
+                let axis = f1.rotation * Vector::X;
+                (angle, (b2.angvel() - b1.angvel()).dot(axis))
+            }
+        }
+    }
+
+    /// Whether every body's pose and velocity is finite.
+    fn is_finite(&self) -> bool {
+        self.world.bodies.iter().all(|(_, b)| b.position().is_finite() && b.linvel().is_finite() && b.angvel().is_finite())
+    }
+
+    /// Sets every servoed joint's motor to its target for the coming step.
+    fn drive(&mut self, driven: &[f32], held: &[f32]) {
+        let servo = self.servo;
+        let targets = self.actuators.iter().zip(driven).chain(self.holders.iter().zip(held));
+        let joints = &self.model.joints;
+        for (a, &target) in targets {
+            match a.handle {
+                JointRef::Multibody(h) => {
+                    if let Some((mb, id)) = self.world.multibody_joints.get_mut(h) {
+                        if let Some(link) = mb.link_mut(id) {
+                            link.joint.data.set_motor_position(JointAxis::AngX, target, servo.stiffness, 0.0);
+                            // rapier builds a limit constraint for every limited axis
+                            // every step, each a solve against the multibody's mass
+                            // matrix, though it acts only once the joint is past a limit
+                            // (and a position motor's clamp to the limits is void inside
+                            // them). So the limit is switched on exactly when the
+                            // coordinate rapier will test is outside: same physics, bit
+                            // for bit, without 18 empty solves a step.
+                            let j = &joints[a.joint];
+                            let q = link.joint.coords()[3];
+                            if q < j.lower || q > j.upper {
+                                link.joint.data.set_limits(JointAxis::AngX, [j.lower, j.upper]);
+                            } else {
+                                link.joint.data.limit_axes.remove(JointAxis::AngX.into());
+                            }
+                        }
+                    }
+                }
+                JointRef::Impulse(h) => {
+                    if let Some(j) = self.world.impulse_joints.get_mut(h, false) {
+                        j.data.set_motor_position(JointAxis::AngX, target, servo.stiffness, servo.damping);
+                    }
+                }
+            }
+        }
+    }
+}
+
+impl Backend for RapierEngine {
+    fn step(&mut self, driven: &[f32], held: &[f32], push: Vector) -> Result<(), BlowUp> {
+        let dt = self.dt;
+        self.drive(driven, held);
+        if push != Vector::ZERO {
+            if let Some(b) = self.world.bodies.get_mut(self.torso) {
+                b.add_force(push / dt, true);
+            }
+        }
+        // rapier asserts on non-finite state deep inside its solvers. Such a panic is a
+        // physics blow-up of this world only: report it, and the env rebuilds on reset.
+        let world = &mut self.world;
+        let stepped = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| world.step()));
+        if push != Vector::ZERO {
+            if let Some(b) = self.world.bodies.get_mut(self.torso) {
+                b.reset_forces(true);
+            }
+        }
+        if stepped.is_err() || !self.is_finite() {
+            return Err(BlowUp);
+        }
+        Ok(())
+    }
+
+    fn driven_joint(&self, i: usize) -> (f32, f32) {
+        self.actuators.get(i).map_or((f32::NAN, f32::NAN), |a| self.joint_coord(a.handle))
+    }
+
+    fn all_joint_angles(&self) -> Vec<f32> {
+        let mut q = self.start.clone();
+        for a in self.actuators.iter().chain(&self.holders) {
+            q[a.joint] = self.joint_coord(a.handle).0;
+        }
+        q
+    }
+
+    fn link_pose(&self, link: usize) -> Option<Pose> {
+        self.links.get(link).and_then(|h| self.world.bodies.get(*h)).map(|b| *b.position())
+    }
+
+    fn torso(&self) -> TorsoState {
+        let b = &self.world.bodies[self.torso];
+        TorsoState { position: b.translation(), rotation: *b.rotation(), linvel: b.linvel(), angvel: b.angvel() }
+    }
+
+    fn foot_contacts(&self) -> [bool; 2] {
+        self.feet.map(|f| self.world.narrow_phase.contact_pair(f, self.ground).is_some_and(|p| p.has_any_active_contact()))
+    }
+}

@@ -1,0 +1,201 @@
+//! Contact and limit rows: unilateral constraints on the velocities, built for the points
+//! near the ground and the joints near a limit, and solved by projected Gauss–Seidel
+//! with friction in a circular cone.
+
+use super::dynamics::cholesky_solve;
+use super::world::{Workspace, World};
+use rapier3d::glamx::DVec3;
+
+/// Push-out rate of a residual penetration, per step (Baumgarte).
+const BAUMGARTE: f64 = 0.2;
+/// Penetration left alone (m): pushing it out too would make resting contact jitter.
+const SLOP: f64 = 0.0005;
+/// Fastest push-out (m/s), so a deep penetration is corrected without a kick.
+const MAX_PUSH_OUT: f64 = 0.5;
+/// Gap (m) below which a point gets a contact row even at rest.
+const CONTACT_MARGIN: f64 = 0.002;
+/// Gauss–Seidel sweeps per step. Each costs about 2·rows·DoF flops, a few per cent of
+/// the step; 16 settle a standing robot's contacts (tested).
+const SWEEPS: usize = 16;
+
+/// A unilateral constraint row: `J·ν ≥ target`, impulse `λ ≥ 0`, or a friction row tied
+/// to the normal before it.
+#[derive(Debug, Clone)]
+pub(super) struct Row {
+    /// Columns of ν this row touches and its coefficients there.
+    cols: Vec<(usize, f64)>,
+    /// M̃⁻¹ Jᵀ, dense.
+    minv_jt: Vec<f64>,
+    /// J M̃⁻¹ Jᵀ.
+    inv_diag: f64,
+    target: f64,
+    pub(super) impulse: f64,
+    kind: RowKind,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum RowKind {
+    /// A normal or a joint limit; `body` is the body whose point it is (for contact
+    /// reports), `usize::MAX` for a limit.
+    Unilateral { body: usize },
+    /// The first of two friction rows after the normal at `normal`.
+    FrictionX { normal: usize, mu: f64 },
+    /// The second.
+    FrictionY,
+}
+
+impl Row {
+    /// An empty row with room for `dofs` columns.
+    pub(super) fn with_capacity(dofs: usize) -> Self {
+        Row { cols: Vec::with_capacity(dofs), minv_jt: Vec::with_capacity(dofs), inv_diag: 0.0, target: 0.0, impulse: 0.0, kind: RowKind::FrictionY }
+    }
+
+    /// The body whose ground contact this row's normal is; `None` for limits and friction.
+    pub(super) fn body(&self) -> Option<usize> {
+        match self.kind {
+            RowKind::Unilateral { body } if body != usize::MAX => Some(body),
+            _ => None,
+        }
+    }
+
+    /// Makes this row's buffers hold a new row, keeping their allocations.
+    fn reset(&mut self, target: f64, kind: RowKind) {
+        self.cols.clear();
+        self.inv_diag = 0.0;
+        self.target = target;
+        self.impulse = 0.0;
+        self.kind = kind;
+    }
+}
+
+/// The next free row of `rows`, reusing a kept one (the workspace holds as many as a
+/// step can need, so the push is only a safeguard).
+fn next_row<'a>(rows: &'a mut Vec<Row>, num_rows: &mut usize, target: f64, kind: RowKind) -> &'a mut Row {
+    if *num_rows == rows.len() {
+        rows.push(Row::with_capacity(0));
+    }
+    let r = &mut rows[*num_rows];
+    *num_rows += 1;
+    r.reset(target, kind);
+    r
+}
+
+impl World {
+    /// Contact rows for points near the ground and limit rows for joints that would reach
+    /// a limit within the step, at the free velocities `ws.nu`.
+    pub(super) fn build_rows(&self, ws: &mut Workspace) {
+        let dt = self.params.dt;
+        let n = self.n;
+        let (v, w, nu_free) = (&ws.v, &ws.w, &ws.nu);
+        let (rows, num_rows) = (&mut ws.rows, &mut ws.num_rows);
+        *num_rows = 0;
+        for i in 0..self.bodies.len() {
+            for pt in &self.bodies[i].points {
+                let p = self.pos[i] + self.rot[i] * pt.local;
+                let r = p - self.com[i];
+                let vp = v[i] + w[i].cross(r);
+                let gap = p.z - pt.radius;
+                if gap > CONTACT_MARGIN + dt * (-vp.z).max(0.0) {
+                    continue;
+                }
+                // The contact point is the sphere's lowest point.
+                let pc = p - DVec3::Z * pt.radius;
+                let rc = pc - self.com[i];
+                let normal = *num_rows;
+                for (dir, kind) in [
+                    (DVec3::Z, RowKind::Unilateral { body: i }),
+                    (DVec3::X, RowKind::FrictionX { normal, mu: pt.friction }),
+                    (DVec3::Y, RowKind::FrictionY),
+                ] {
+                    let target = if dir == DVec3::Z { normal_target(gap, vp.z, dt, self.params.restitution) } else { 0.0 };
+                    let row = next_row(rows, num_rows, target, kind);
+                    row.cols.extend(self.cols[i].iter().zip(&self.jac[i]).map(|(&c, &(jv, jw))| (c, (jv + jw.cross(rc)).dot(dir))));
+                }
+            }
+        }
+        for (d, dr) in self.drives.iter().enumerate() {
+            let k = self.nr + d;
+            let (q, qd) = (self.q[d], nu_free[k]);
+            for (sign, gap) in [(1.0, q - dr.limits[0]), (-1.0, dr.limits[1] - q)] {
+                let closing = -sign * qd;
+                if gap > dt * closing.max(0.0) {
+                    continue;
+                }
+                let target = normal_target(gap, sign * qd, dt, 0.0);
+                next_row(rows, num_rows, target, RowKind::Unilateral { body: usize::MAX }).cols.push((k, sign));
+            }
+        }
+        for r in &mut rows[..*num_rows] {
+            let x = &mut r.minv_jt;
+            x.clear();
+            x.resize(n, 0.0);
+            for &(c, j) in &r.cols {
+                x[c] = j;
+            }
+            cholesky_solve(&ws.mass, n, x);
+            let d: f64 = r.cols.iter().map(|&(c, j)| j * x[c]).sum();
+            r.inv_diag = if d > 1e-12 { 1.0 / d } else { 0.0 };
+        }
+    }
+
+    /// Projected Gauss–Seidel over this step's rows, updating `ws.nu`.
+    pub(super) fn solve_rows(&self, ws: &mut Workspace) {
+        let rows = &mut ws.rows[..ws.num_rows];
+        let nu = &mut ws.nu[..];
+        for _ in 0..SWEEPS {
+            let mut k = 0;
+            while k < rows.len() {
+                match rows[k].kind {
+                    RowKind::Unilateral { .. } => {
+                        let r = &mut rows[k];
+                        let vel: f64 = r.cols.iter().map(|&(c, j)| j * nu[c]).sum();
+                        let new = (r.impulse + (r.target - vel) * r.inv_diag).max(0.0);
+                        let delta = new - r.impulse;
+                        r.impulse = new;
+                        axpy(delta, &r.minv_jt, nu);
+                        k += 1;
+                    }
+                    RowKind::FrictionX { normal, mu } => {
+                        let limit = mu * rows[normal].impulse;
+                        let (rx, ry) = rows.split_at_mut(k + 1);
+                        let (rx, ry) = (&mut rx[k], &mut ry[0]);
+                        let vx: f64 = rx.cols.iter().map(|&(c, j)| j * nu[c]).sum();
+                        let vy: f64 = ry.cols.iter().map(|&(c, j)| j * nu[c]).sum();
+                        let mut ix = rx.impulse - vx * rx.inv_diag;
+                        let mut iy = ry.impulse - vy * ry.inv_diag;
+                        let norm = (ix * ix + iy * iy).sqrt();
+                        if norm > limit {
+                            let s = if norm > 0.0 { limit / norm } else { 0.0 };
+                            ix *= s;
+                            iy *= s;
+                        }
+                        axpy(ix - rx.impulse, &rx.minv_jt, nu);
+                        axpy(iy - ry.impulse, &ry.minv_jt, nu);
+                        rx.impulse = ix;
+                        ry.impulse = iy;
+                        k += 2;
+                    }
+                    RowKind::FrictionY => k += 1,
+                }
+            }
+        }
+    }}
+
+/// The least normal velocity allowed at a gap: close a positive gap exactly within the
+/// step, push a penetration out gently, and bounce back a fast impact by `restitution`.
+fn normal_target(gap: f64, normal_velocity: f64, dt: f64, restitution: f64) -> f64 {
+    let t = if gap > 0.0 { -gap / dt } else { (BAUMGARTE * (-gap - SLOP).max(0.0) / dt).min(MAX_PUSH_OUT) };
+    if restitution > 0.0 && normal_velocity < -0.1 {
+        t.max(-restitution * normal_velocity)
+    } else {
+        t
+    }
+}
+
+fn axpy(a: f64, x: &[f64], y: &mut [f64]) {
+    if a != 0.0 {
+        for (yi, xi) in y.iter_mut().zip(x) {
+            *yi += a * xi;
+        }
+    }
+}
