@@ -9,5 +9,7 @@ pub mod fidelity;
 pub mod ga;
 pub mod gaitdata;
 pub mod preevolve;
+pub mod replay;
 pub mod run;
 pub mod stats;
+pub mod trajectory;

@@ -17,8 +17,9 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// How well a network fits.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]
+#[value(rename_all = "snake_case")]
 pub enum PreFitness {
     /// The report's: the lowest absolute correlation over joints, at zero lag. Blind to
     /// sign, so an anti-phase joint scores as well as an in-phase one.
@@ -35,22 +36,10 @@ pub enum PreFitness {
     Nrmse,
 }
 
-impl std::str::FromStr for PreFitness {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        match s {
-            "min_abs_corr" => Ok(Self::MinAbsCorr),
-            "mean_corr" => Ok(Self::MeanCorr),
-            "phase_free" => Ok(Self::PhaseFree),
-            "nrmse" => Ok(Self::Nrmse),
-            _ => Err(format!("unknown pre-evolution fitness '{s}' (min_abs_corr, mean_corr, phase_free, nrmse)")),
-        }
-    }
-}
-
 /// How the genome is searched.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]
+#[value(rename_all = "snake_case")]
 pub enum Strategy {
     /// One GA over the whole genome.
     #[default]
@@ -59,17 +48,6 @@ pub enum Strategy {
     /// uncoupled), then the whole network seeded with those oscillators and zero
     /// coupling. Needs the `full` genome.
     Independent,
-}
-
-impl std::str::FromStr for Strategy {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        match s {
-            "joint" => Ok(Self::Joint),
-            "independent" => Ok(Self::Independent),
-            _ => Err(format!("unknown strategy '{s}' (joint, independent)")),
-        }
-    }
 }
 
 /// Pre-evolution settings (`config.toml` of a pre-evolution run).

@@ -72,8 +72,8 @@ struct ServeArgs {
     owner_pipe: Option<(i32, i32)>,
     /// Backend: `sim` (rapier3d, the default) or `dynamixel` (the real robot; one
     /// client at a time).
-    #[arg(long, default_value = "sim")]
-    robot: String,
+    #[arg(long, value_enum, default_value_t = Backend::Sim, hide_possible_values = true)]
+    robot: Backend,
     /// Serial port of the Dynamixel bus (with --robot dynamixel).
     #[arg(long)]
     port: Option<String>,
@@ -84,6 +84,15 @@ struct ServeArgs {
     /// [bus] timeout_ms/retries).
     #[arg(long)]
     dxl_config: Option<std::path::PathBuf>,
+}
+
+/// What the server's envs drive, as `--robot` takes it.
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum Backend {
+    /// A simulation per env.
+    Sim,
+    /// The real robot on a Dynamixel bus.
+    Dynamixel,
 }
 
 fn parse_fd_pair(s: &str) -> Result<(i32, i32), String> {
@@ -112,9 +121,9 @@ fn serve(a: ServeArgs) -> anyhow::Result<()> {
     if let Some(w) = a.workers {
         cfg.workers = w.max(1);
     }
-    match a.robot.as_str() {
-        "sim" => anyhow::ensure!(a.port.is_none(), "--port needs --robot dynamixel"),
-        "dynamixel" => {
+    match a.robot {
+        Backend::Sim => anyhow::ensure!(a.port.is_none(), "--port needs --robot dynamixel"),
+        Backend::Dynamixel => {
             let mut dxl = match &a.dxl_config {
                 Some(p) => cpggym_env::dynamixel::DxlConfig::from_file(p).map_err(anyhow::Error::msg)?,
                 None => cpggym_env::dynamixel::DxlConfig::default(),
@@ -128,7 +137,6 @@ fn serve(a: ServeArgs) -> anyhow::Result<()> {
             eprintln!("cpggym-server: {} of 18 servos answer on {}", found.len(), dxl.port);
             cfg.robot = Some(dxl);
         }
-        other => anyhow::bail!("--robot {other}: expected sim or dynamixel"),
     }
     // Ctrl-C stops serving and drops every env: a real robot's torque goes off.
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));

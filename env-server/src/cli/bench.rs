@@ -25,12 +25,12 @@ pub struct BenchArgs {
     #[arg(long)]
     pub iterations: Option<usize>,
     /// Joint formulation of the scenarios (the sweep always covers both).
-    #[arg(long, default_value = "multibody")]
-    pub joints: String,
+    #[arg(long, value_enum, default_value_t = Joints::Multibody, hide_possible_values = true)]
+    pub joints: Joints,
     /// Engine of the scenarios: `rapier`, `tree`, or `both` (each scenario in both,
     /// interleaved, with the tree-over-rapier ratio).
-    #[arg(long, default_value = "rapier")]
-    pub engine: String,
+    #[arg(long, value_enum, default_value_t = Engines::Rapier, hide_possible_values = true)]
+    pub engine: Engines,
     /// Also sweep time steps × solver iterations, with fidelity against a 1 kHz reference.
     #[arg(long)]
     pub sweep: bool,
@@ -41,6 +41,47 @@ pub struct BenchArgs {
     /// The comparison script (default: bench/compare_engines.py beside the workspace).
     #[arg(long)]
     pub compare_script: Option<PathBuf>,
+}
+
+/// rapier's joint formulation of the scenarios, as `--joints` takes it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Joints {
+    /// One reduced-coordinate multibody.
+    Multibody,
+    /// Impulse joints between free bodies.
+    Impulse,
+}
+
+impl Joints {
+    /// The configured joint model.
+    fn model(self) -> JointModel {
+        match self {
+            Joints::Multibody => JointModel::Multibody,
+            Joints::Impulse => JointModel::Impulse,
+        }
+    }
+}
+
+/// The engines the scenarios run in, as `--engine` takes them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Engines {
+    /// rapier only.
+    Rapier,
+    /// The tree engine only.
+    Tree,
+    /// Each scenario in both, interleaved.
+    Both,
+}
+
+impl Engines {
+    /// The engines, in the order their scenarios run.
+    fn list(self) -> &'static [Engine] {
+        match self {
+            Engines::Rapier => &[Engine::Rapier],
+            Engines::Tree => &[Engine::Tree],
+            Engines::Both => &[Engine::Rapier, Engine::Tree],
+        }
+    }
 }
 
 #[derive(Debug, Serialize)]
@@ -100,19 +141,8 @@ fn config(dof: usize, support: Support, gain: f64, a: &BenchArgs) -> EnvConfig {
     if let Some(it) = a.iterations {
         c.sim.solver_iterations = it;
     }
-    if a.joints == "impulse" {
-        c.sim.joints = JointModel::Impulse;
-    }
+    c.sim.joints = a.joints.model();
     c
-}
-
-fn engines(a: &BenchArgs) -> Result<Vec<Engine>> {
-    Ok(match a.engine.as_str() {
-        "rapier" => vec![Engine::Rapier],
-        "tree" => vec![Engine::Tree],
-        "both" => vec![Engine::Rapier, Engine::Tree],
-        other => anyhow::bail!("--engine {other}: expected rapier, tree or both"),
-    })
 }
 
 fn run_episode(cfg: EnvConfig, seconds: f64) -> Result<(f64, f64, bool)> {
@@ -241,7 +271,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
         ("stand-8dof-arm", 8, Support::Arm, 0.0),
         ("gait-8dof-arm", 8, Support::Arm, 0.25),
     ] {
-        for e in engines(&a)? {
+        for &e in a.engine.list() {
             let mut c = config(dof, support, gain, &a);
             c.sim.engine = e;
             scenarios.push(scenario(name, c, s)?);

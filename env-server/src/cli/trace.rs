@@ -18,7 +18,7 @@ pub struct TraceArgs {
     #[arg(long, default_value_t = 0.01)]
     pub dt: f64,
     /// Coupling input model.
-    #[arg(long, default_value = "liu")]
+    #[arg(long, value_enum, default_value_t = InputModel::Liu, hide_possible_values = true)]
     pub input_model: InputModel,
     /// CSV file with the n × n coupling matrix a_ij (row i hears column j); zero if absent.
     #[arg(long)]

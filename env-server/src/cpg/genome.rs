@@ -20,17 +20,6 @@ pub enum GenomeKind {
     Full,
 }
 
-impl std::str::FromStr for GenomeKind {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        match s {
-            "weights" => Ok(Self::Weights),
-            "full" => Ok(Self::Full),
-            other => Err(format!("unknown genome `{other}` (expected `weights` or `full`)")),
-        }
-    }
-}
-
 /// Ranges a gene in [−1, 1] is mapped onto. Defaults are documented per field.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]

@@ -9,8 +9,9 @@ use super::tonic::Tonic;
 use serde::{Deserialize, Serialize};
 
 /// How oscillators feed each other (report §2.1.4).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
+#[value(rename_all = "lowercase")]
 pub enum InputModel {
     /// Liu et al.: `z1 = Σ a_ij u_j`, `z2 = 0` (eqs 7–8). An oscillator has two inner
     /// states, so `u_j` is read as its net inner state `u_j2 − u_j1`, the unrectified
@@ -21,17 +22,6 @@ pub enum InputModel {
     /// are never negative, so `[y]−` would vanish; `y_j` is read as oscillator `j`'s
     /// output `o_j`, whose positive half drives neuron 1 and negative half neuron 2.
     Shan,
-}
-
-impl std::str::FromStr for InputModel {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        match s {
-            "liu" => Ok(Self::Liu),
-            "shan" => Ok(Self::Shan),
-            other => Err(format!("unknown input model `{other}` (expected `liu` or `shan`)")),
-        }
-    }
 }
 
 /// Every parameter of a CPG network and its mapping to joint targets.

@@ -77,18 +77,6 @@ pub enum Fitness {
     Gait,
 }
 
-impl std::str::FromStr for Fitness {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        match s {
-            "distance_x_min_height" => Ok(Self::DistanceXMinHeight),
-            "forward_distance" => Ok(Self::ForwardDistance),
-            "gait" => Ok(Self::Gait),
-            other => Err(format!("unknown fitness `{other}` (expected distance_x_min_height, forward_distance or gait)")),
-        }
-    }
-}
-
 impl Fitness {
     /// The fitness of an episode.
     pub fn evaluate(&self, s: &EpisodeSummary, w: &GaitWeights) -> f64 {

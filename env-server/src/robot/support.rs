@@ -3,8 +3,9 @@
 use serde::{Deserialize, Serialize};
 
 /// How the robot is held.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
+#[value(rename_all = "lowercase")]
 pub enum Support {
     /// Free-standing.
     #[default]
@@ -20,20 +21,6 @@ pub enum Support {
     Rods2,
     /// The torso is fixed in the world at its start pose: a test stand for the servos.
     Fixed,
-}
-
-impl std::str::FromStr for Support {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        match s {
-            "none" => Ok(Self::None),
-            "arm" => Ok(Self::Arm),
-            "rods4" => Ok(Self::Rods4),
-            "rods2" => Ok(Self::Rods2),
-            "fixed" => Ok(Self::Fixed),
-            other => Err(format!("unknown support `{other}` (expected none, arm, rods4, rods2 or fixed)")),
-        }
-    }
 }
 
 /// Geometry of the support rods (m, in the torso frame).

@@ -1,0 +1,110 @@
+//! `cpggym-ga gaitdata`: synthetic human walking recordings, and a look at what the
+//! pipeline finds in a data set.
+
+use anyhow::Result;
+use clap::Subcommand;
+use cpggym_agents::gaitdata::{self, synth, Reference};
+use cpggym_agents::trajectory::{Fixed, TrajectoryWriter};
+use std::path::{Path, PathBuf};
+
+/// The `gaitdata` subcommands.
+#[derive(Subcommand)]
+pub enum GaitdataCommand {
+    /// Write Sensor Fusion logs of a synthetic walker (one file per phone) and the
+    /// matching mapping.toml.
+    Synth {
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Random seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Walking bouts, each after a jump.
+        #[arg(long, default_value_t = 2)]
+        bouts: usize,
+        /// Strides per bout.
+        #[arg(long, default_value_t = 10)]
+        strides: usize,
+        /// Steps per minute.
+        #[arg(long, default_value_t = 110.0)]
+        cadence: f64,
+        /// Sample rate (Hz).
+        #[arg(long, default_value_t = 100.0)]
+        rate_hz: f64,
+        /// Write only ACC lines (smaller files).
+        #[arg(long)]
+        no_gyro: bool,
+    },
+    /// Read a data set through the pipeline and print what was found: devices, jumps,
+    /// alignment, walking bouts, stride period.
+    Inspect {
+        /// Data files or folders; repeatable.
+        #[arg(long, required = true)]
+        data: Vec<String>,
+        /// Mapping file.
+        #[arg(long)]
+        mapping: PathBuf,
+        /// Write the reference signals (bout, time, one column per joint) to this CSV.
+        #[arg(long)]
+        csv: Option<PathBuf>,
+    },
+}
+
+/// Runs a `gaitdata` subcommand.
+pub fn run(command: GaitdataCommand) -> Result<()> {
+    match command {
+        GaitdataCommand::Synth { out, seed, bouts, strides, cadence, rate_hz, no_gyro } => {
+            let cfg = synth::SynthConfig { seed, bouts, strides, cadence, rate_hz, gyro: !no_gyro, ..Default::default() };
+            let files = synth::write(&out, &cfg)?;
+            println!("wrote {} files to {}", files.len(), out.display());
+        }
+        GaitdataCommand::Inspect { data, mapping, csv } => {
+            let r = load_reference(&data, &mapping, 0.01)?;
+            print_reference(&r);
+            if let Some(p) = csv {
+                write_reference(&p, &r)?;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The reference signals of the recordings in `data`, mapped to joints by the mapping
+/// file and sampled every `dt` seconds.
+pub fn load_reference(data: &[String], mapping: &Path, dt: f64) -> Result<Reference> {
+    let m = gaitdata::Mapping::from_file(mapping)?;
+    let recs = gaitdata::load(data, &m)?;
+    Ok(gaitdata::prepare(recs, &m, dt)?)
+}
+
+/// Prints what the pipeline found: each device's clock alignment, each walking bout,
+/// the joints and the stride period.
+pub fn print_reference(r: &Reference) {
+    for d in &r.devices {
+        let l: Vec<String> = d.landings.iter().map(|t| format!("{t:.2}")).collect();
+        println!("device {:10} clock shift {:+.3} s, jumps landing at [{}] s, worst disagreement {:.3} s", d.name, d.shift, l.join(", "), d.drift);
+    }
+    for (k, b) in r.bouts.iter().enumerate() {
+        println!("bout {}: from {:.2} s, {:.1} s of walking, stride period {:.3} s", k + 1, b.t0, b.signals[0].len() as f64 * r.dt, b.stride_period);
+    }
+    println!("joints: {}", r.joints.join(", "));
+    println!("mean stride period {:.3} s ({:.0} steps/min), {:.1} s of walking in {} bouts", r.stride_period(), 120.0 / r.stride_period(), r.seconds(), r.bouts.len());
+}
+
+/// Writes the reference signals to `path`: bout number, time (ms resolution) and one
+/// column per joint (five decimals).
+fn write_reference(path: &Path, r: &Reference) -> Result<()> {
+    let mut header = vec!["bout".to_string(), "t".to_string()];
+    header.extend(r.joints.iter().cloned());
+    let mut out = TrajectoryWriter::create(path, &header)?;
+    for (k, b) in r.bouts.iter().enumerate() {
+        for i in 0..b.signals[0].len() {
+            out.field(k + 1)?;
+            out.field(Fixed::new(b.t0 + i as f64 * r.dt, 3))?;
+            out.fields(b.signals.iter().map(|x| Fixed::new(x[i], 5)))?;
+            out.end_row()?;
+        }
+    }
+    out.finish()?;
+    Ok(())
+}

@@ -1,0 +1,88 @@
+//! The flags that the GA-running subcommands share: a run config's values, overridden.
+
+use anyhow::Result;
+use cpggym_agents::ga::GaConfig;
+use cpggym_agents::run::RunConfig;
+use cpggym_env::robot::Engine;
+use std::path::{Path, PathBuf};
+
+/// Overrides of a run config's preset, GA, evaluation and environment settings.
+#[derive(clap::Args, Clone)]
+pub struct Overrides {
+    /// Environment preset (config key `preset`).
+    #[arg(long)]
+    pub preset: Option<String>,
+    /// Population size (`ga.population`).
+    #[arg(long)]
+    pub population: Option<usize>,
+    /// Generations (`ga.generations`).
+    #[arg(long)]
+    pub generations: Option<usize>,
+    /// GA seed (`ga.seed`).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Evaluation threads (`threads`, 0 = all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Evaluate through running cpggym-servers (repeat or comma-separate).
+    #[arg(long, value_delimiter = ',')]
+    pub endpoint: Vec<String>,
+    /// Environment overrides `key=value` (TOML values), e.g. `episode_seconds=10`.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    /// Physics engine, `rapier` or `tree` (config key `sim.engine`).
+    #[arg(long, value_enum, hide_possible_values = true)]
+    pub engine: Option<Engine>,
+    /// Seed the initial population with these best.json files.
+    #[arg(long = "seed-genome")]
+    pub seed_genome: Vec<PathBuf>,
+}
+
+impl Overrides {
+    /// The preset and GA flags, over a config's values.
+    pub fn apply(&self, preset: &mut String, ga: &mut GaConfig) {
+        if let Some(p) = &self.preset {
+            *preset = p.clone();
+        }
+        if let Some(v) = self.population {
+            ga.population = v;
+        }
+        if let Some(v) = self.generations {
+            ga.generations = v;
+        }
+        if let Some(v) = self.seed {
+            ga.seed = v;
+        }
+    }
+
+    /// The `--set` overrides as a TOML table of dotted keys.
+    pub fn env_overrides(&self) -> Result<toml::Table> {
+        cpggym_env::env::config::parse_overrides(&self.set).map_err(|e| anyhow::anyhow!("--set {e}"))
+    }
+
+    /// The run config in `config` (the defaults if none), with every flag over it,
+    /// validated.
+    pub fn run_config(&self, config: Option<&Path>) -> Result<RunConfig> {
+        let mut cfg = match config {
+            Some(p) => RunConfig::from_file(p)?,
+            None => RunConfig::default(),
+        };
+        self.apply(&mut cfg.preset, &mut cfg.ga);
+        if let Some(v) = self.threads {
+            cfg.threads = v;
+        }
+        if !self.endpoint.is_empty() {
+            cfg.endpoints = self.endpoint.clone();
+        }
+        for (k, v) in self.env_overrides()? {
+            cfg.env.insert(k, v);
+        }
+        if let Some(e) = self.engine {
+            // The config key takes the engine as the config files spell it.
+            cfg.env.insert("sim.engine".into(), toml::Value::try_from(e)?);
+        }
+        cfg.seed_genomes.extend(self.seed_genome.iter().cloned());
+        cfg.validate()?;
+        Ok(cfg)
+    }
+}

@@ -1,0 +1,67 @@
+//! `cpggym-ga replay`: the simulation trajectory is byte for byte what it was before the
+//! replay loop was shared with the robot's, and flags are checked against the backend.
+//!
+//! `data/replay-arm8-*.csv` were written by `cpggym-ga replay data/replay-arm8.json
+//! [--engine tree] --csv …` built from commit 079250b (a tiny `evolve` run's best.json
+//! cut to a 0.2 s episode); they change only if the physics or the CSV format does.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn data(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data").join(name)
+}
+
+fn replay(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_cpggym-ga")).arg("replay").arg(data("replay-arm8.json")).args(args).output().unwrap()
+}
+
+fn tmp(name: &str) -> PathBuf {
+    std::env::temp_dir().join(format!("cpggym-replay-cli-{}-{name}.csv", std::process::id()))
+}
+
+#[test]
+fn simulation_trajectories_and_reports_are_unchanged_in_both_engines() {
+    let cases = [
+        (None, "replay-arm8-rapier.csv", "distance 0.0153 m (max 0.0167 m), lowest height 0.2835 m, fell: false, time 0.20 s, distance_x_min_height fitness 0.00474\n"),
+        (Some("tree"), "replay-arm8-tree.csv", "distance 0.0423 m (max 0.0423 m), lowest height 0.2861 m, fell: false, time 0.20 s, distance_x_min_height fitness 0.01209\n"),
+    ];
+    for (engine, golden, report) in cases {
+        let out = tmp(golden);
+        let mut args = vec!["--csv", out.to_str().unwrap()];
+        if let Some(e) = engine {
+            args.extend(["--engine", e]);
+        }
+        let o = replay(&args);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        assert_eq!(String::from_utf8_lossy(&o.stdout), report);
+        let written = std::fs::read(&out).unwrap();
+        std::fs::remove_file(&out).unwrap();
+        assert!(written == std::fs::read(data(golden)).unwrap(), "{golden} differs");
+    }
+}
+
+#[test]
+fn flags_that_do_not_fit_the_backend_are_refused_with_exit_code_2() {
+    let cases: [(&[&str], &str); 5] = [
+        (&["--seconds", "1"], "--seconds applies to --robot dynamixel"),
+        (&["--port", "/dev/null"], "--port and --dxl-config need --robot dynamixel"),
+        (&["--robot", "dynamixel", "--engine", "tree"], "--engine applies to the simulation, not --robot dynamixel"),
+        (&["--robot", "dynamixel"], "--robot dynamixel needs --port"),
+        (&["--robot", "hexapod"], "[possible values: sim, dynamixel]"),
+    ];
+    for (args, message) in cases {
+        let o = replay(args);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(message), "{args:?}: {err}");
+    }
+}
+
+#[test]
+fn an_unknown_engine_is_refused_naming_the_engines() {
+    let o = replay(&["--engine", "bullet"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(err.contains("'bullet'") && err.contains("[possible values: rapier, tree]"), "{err}");
+}
