@@ -48,8 +48,8 @@ pub fn hardware(mut cfg: EnvConfig, dxl: DxlConfig, seconds: Option<f64>) -> Res
     if let Some(s) = seconds {
         cfg.episode_seconds = s;
     }
-    // A simulation-free env of the same config gives the model, the driven joints and
-    // the neutral pose the robot is connected with.
+    // An env of the same config, never reset, gives the model, the driven joints and
+    // the neutral pose that the robot is connected with.
     let probe = Env::new(cfg.clone())?;
     let model = Arc::new(probe.model().clone());
     let bus = Bus::open(&dxl.port, dxl.bus.clone())?;
