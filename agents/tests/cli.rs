@@ -1,7 +1,8 @@
-//! `cpggym-ga`'s enum flags: the values users type are the ones the configs spell,
-//! and a wrong one is refused (exit code 2) naming the values there are.
+//! `cpggym-ga`'s flags: enum values are the ones the configs spell, a wrong value is
+//! refused naming the values there are, and flags that do not fit together are refused
+//! saying why (exit code 2 in every case).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 fn ga(args: &[&str]) -> Output {
@@ -26,18 +27,26 @@ fn engine_flag_lands_in_the_run_config_as_the_config_spells_it() {
 }
 
 #[test]
-fn a_wrong_enum_value_is_refused_naming_the_possible_values() {
-    let cases: [(&[&str], &str); 4] = [
+fn wrong_flags_are_refused_with_exit_code_2_saying_why() {
+    let best = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/replay-arm8.json");
+    let best = best.to_str().unwrap();
+    let cases: [(&[&str], &str); 10] = [
         (&["evolve", "--out", "unused", "--engine", "ode"], "[possible values: rapier, tree]"),
         (&["experiment", "timestep", "--engines", "rapier,ode"], "[possible values: rapier, tree]"),
         (&["preevolve", "--data", "d", "--mapping", "m", "--out", "o", "--fitness", "dtw"], "[possible values: min_abs_corr, mean_corr, phase_free, nrmse]"),
         (&["preevolve", "--data", "d", "--mapping", "m", "--out", "o", "--strategy", "greedy"], "[possible values: joint, independent]"),
+        (&["replay", best, "--engine", "bullet"], "[possible values: rapier, tree]"),
+        (&["replay", best, "--robot", "hexapod"], "[possible values: sim, dynamixel]"),
+        (&["replay", best, "--seconds", "1"], "--seconds applies to --robot dynamixel"),
+        (&["replay", best, "--port", "/dev/null"], "--port and --dxl-config need --robot dynamixel"),
+        (&["replay", best, "--robot", "dynamixel", "--engine", "tree"], "--engine applies to the simulation, not --robot dynamixel"),
+        (&["replay", best, "--robot", "dynamixel"], "--robot dynamixel needs --port"),
     ];
-    for (args, values) in cases {
+    for (args, message) in cases {
         let o = ga(args);
         let err = String::from_utf8_lossy(&o.stderr);
         assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
-        assert!(err.contains(values), "{args:?}: {err}");
+        assert!(err.contains(message), "{args:?}: {err}");
     }
 }
 

@@ -1,5 +1,5 @@
 //! `cpggym-ga replay`: the simulation trajectory is byte for byte what it was before the
-//! replay loop was shared with the robot's, and flags are checked against the backend.
+//! replay loop was shared with the robot's (its flag checks are in `cli.rs`).
 //!
 //! `data/replay-arm8-*.csv` were written by `cpggym-ga replay data/replay-arm8.json
 //! [--engine tree] --csv …` built from commit 079250b (a tiny `evolve` run's best.json
@@ -39,29 +39,4 @@ fn simulation_trajectories_and_reports_are_unchanged_in_both_engines() {
         std::fs::remove_file(&out).unwrap();
         assert!(written == std::fs::read(data(golden)).unwrap(), "{golden} differs");
     }
-}
-
-#[test]
-fn flags_that_do_not_fit_the_backend_are_refused_with_exit_code_2() {
-    let cases: [(&[&str], &str); 5] = [
-        (&["--seconds", "1"], "--seconds applies to --robot dynamixel"),
-        (&["--port", "/dev/null"], "--port and --dxl-config need --robot dynamixel"),
-        (&["--robot", "dynamixel", "--engine", "tree"], "--engine applies to the simulation, not --robot dynamixel"),
-        (&["--robot", "dynamixel"], "--robot dynamixel needs --port"),
-        (&["--robot", "hexapod"], "[possible values: sim, dynamixel]"),
-    ];
-    for (args, message) in cases {
-        let o = replay(args);
-        let err = String::from_utf8_lossy(&o.stderr);
-        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
-        assert!(err.contains(message), "{args:?}: {err}");
-    }
-}
-
-#[test]
-fn an_unknown_engine_is_refused_naming_the_engines() {
-    let o = replay(&["--engine", "bullet"]);
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(2));
-    assert!(err.contains("'bullet'") && err.contains("[possible values: rapier, tree]"), "{err}");
 }
