@@ -3,6 +3,7 @@
 mod cli;
 
 use clap::{Parser, Subcommand};
+use cpggym_env::robot::RobotKind;
 
 #[derive(Parser)]
 #[command(name = "cpggym-server", version, about = "Bioloid CPG environment: server, CPG traces and simulation benchmarks")]
@@ -72,8 +73,8 @@ struct ServeArgs {
     owner_pipe: Option<(i32, i32)>,
     /// Backend: `sim` (rapier3d, the default) or `dynamixel` (the real robot; one
     /// client at a time).
-    #[arg(long, value_enum, default_value_t = Backend::Sim, hide_possible_values = true)]
-    robot: Backend,
+    #[arg(long, value_enum, default_value_t = RobotKind::Sim, hide_possible_values = true)]
+    robot: RobotKind,
     /// Serial port of the Dynamixel bus (with --robot dynamixel).
     #[arg(long)]
     port: Option<String>,
@@ -84,15 +85,6 @@ struct ServeArgs {
     /// [bus] timeout_ms/retries).
     #[arg(long)]
     dxl_config: Option<std::path::PathBuf>,
-}
-
-/// What the server's envs drive, as `--robot` takes it.
-#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-enum Backend {
-    /// A simulation per env.
-    Sim,
-    /// The real robot on a Dynamixel bus.
-    Dynamixel,
 }
 
 fn parse_fd_pair(s: &str) -> Result<(i32, i32), String> {
@@ -122,8 +114,8 @@ fn serve(a: ServeArgs) -> anyhow::Result<()> {
         cfg.workers = w.max(1);
     }
     match a.robot {
-        Backend::Sim => anyhow::ensure!(a.port.is_none(), "--port needs --robot dynamixel"),
-        Backend::Dynamixel => {
+        RobotKind::Sim => anyhow::ensure!(a.port.is_none(), "--port needs --robot dynamixel"),
+        RobotKind::Dynamixel => {
             let mut dxl = match &a.dxl_config {
                 Some(p) => cpggym_env::dynamixel::DxlConfig::from_file(p).map_err(anyhow::Error::msg)?,
                 None => cpggym_env::dynamixel::DxlConfig::default(),

@@ -3,19 +3,10 @@
 use anyhow::{bail, Context, Result};
 use cpggym_agents::replay::{self, Ending, Record};
 use cpggym_env::dynamixel::DxlConfig;
-use cpggym_env::robot::Engine;
+use cpggym_env::robot::{Engine, RobotKind};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
-
-/// What a replay plays on.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum RobotKind {
-    /// The simulation the genome was evolved in.
-    Sim,
-    /// The real robot on a Dynamixel bus.
-    Dynamixel,
-}
 
 /// Options of `replay`.
 #[derive(clap::Args)]

@@ -25,8 +25,8 @@ pub struct BenchArgs {
     #[arg(long)]
     pub iterations: Option<usize>,
     /// Joint formulation of the scenarios (the sweep always covers both).
-    #[arg(long, value_enum, default_value_t = Joints::Multibody, hide_possible_values = true)]
-    pub joints: Joints,
+    #[arg(long, value_enum, default_value_t = JointModel::Multibody, hide_possible_values = true)]
+    pub joints: JointModel,
     /// Engine of the scenarios: `rapier`, `tree`, or `both` (each scenario in both,
     /// interleaved, with the tree-over-rapier ratio).
     #[arg(long, value_enum, default_value_t = Engines::Rapier, hide_possible_values = true)]
@@ -41,25 +41,6 @@ pub struct BenchArgs {
     /// The comparison script (default: bench/compare_engines.py beside the workspace).
     #[arg(long)]
     pub compare_script: Option<PathBuf>,
-}
-
-/// rapier's joint formulation of the scenarios, as `--joints` takes it.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum Joints {
-    /// One reduced-coordinate multibody.
-    Multibody,
-    /// Impulse joints between free bodies.
-    Impulse,
-}
-
-impl Joints {
-    /// The configured joint model.
-    fn model(self) -> JointModel {
-        match self {
-            Joints::Multibody => JointModel::Multibody,
-            Joints::Impulse => JointModel::Impulse,
-        }
-    }
 }
 
 /// The engines the scenarios run in, as `--engine` takes them.
@@ -141,7 +122,7 @@ fn config(dof: usize, support: Support, gain: f64, a: &BenchArgs) -> EnvConfig {
     if let Some(it) = a.iterations {
         c.sim.solver_iterations = it;
     }
-    c.sim.joints = a.joints.model();
+    c.sim.joints = a.joints;
     c
 }
 

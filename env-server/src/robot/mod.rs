@@ -14,6 +14,17 @@ pub use support::{RodParams, Support};
 
 use rapier3d::math::{Rotation, Vector};
 
+/// Which robot an environment drives: a simulation built for every episode, or the real
+/// robot on a Dynamixel bus (see [`crate::dynamixel`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum RobotKind {
+    /// The simulation ([`SimRobot`]).
+    #[default]
+    Sim,
+    /// The real robot on a Dynamixel bus.
+    Dynamixel,
+}
+
 /// Errors from a robot backend.
 #[derive(Debug, thiserror::Error)]
 pub enum RobotError {

@@ -88,7 +88,7 @@ impl SimConfig {
 }
 
 /// Joint formulation.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum JointModel {
     /// One reduced-coordinate multibody: exact joints, per-DoF armature.
