@@ -10,6 +10,7 @@ use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
+use cpggym_env::ConfigError;
 use serde::{Deserialize, Serialize};
 
 /// How two parents combine.
@@ -75,23 +76,23 @@ impl Default for GaConfig {
 
 impl GaConfig {
     /// Checks ranges; errors name the key.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ConfigError> {
         if !(2..=10_000).contains(&self.population) {
-            return Err(format!("ga.population must be 2..=10000, got {}", self.population));
+            return Err(ConfigError::new("ga.population", format!("must be 2..=10000, got {}", self.population)));
         }
         if self.elitism >= self.population {
-            return Err(format!("ga.elitism ({}) must be below ga.population ({})", self.elitism, self.population));
+            return Err(ConfigError::new("ga.elitism", format!("{} must be below ga.population ({})", self.elitism, self.population)));
         }
         if self.tournament_size > self.population {
-            return Err(format!("ga.tournament_size ({}) exceeds ga.population", self.tournament_size));
+            return Err(ConfigError::new("ga.tournament_size", format!("{} exceeds ga.population", self.tournament_size)));
         }
         for (k, v) in [("ga.tournament_p", self.tournament_p), ("ga.mutation_prob", self.mutation_prob), ("ga.crossover_prob", self.crossover_prob)] {
             if !(v.is_finite() && (0.0..=1.0).contains(&v)) {
-                return Err(format!("{k} must be in [0, 1], got {v}"));
+                return Err(ConfigError::new(k, format!("must be in [0, 1], got {v}")));
             }
         }
         if !(self.mutation_sigma.is_finite() && self.mutation_sigma >= 0.0) {
-            return Err(format!("ga.mutation_sigma must be finite and >= 0, got {}", self.mutation_sigma));
+            return Err(ConfigError::new("ga.mutation_sigma", format!("must be finite and >= 0, got {}", self.mutation_sigma)));
         }
         Ok(())
     }

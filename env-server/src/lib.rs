@@ -5,8 +5,10 @@
 
 pub mod cpg;
 pub mod dynamixel;
+pub mod error;
 pub mod robot;
 pub mod env;
 
 pub use env::{Env, EnvConfig, EnvError, Mode, StepResult};
+pub use error::ConfigError;
 pub mod server;

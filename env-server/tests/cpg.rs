@@ -214,8 +214,9 @@ fn genome_decodes_to_documented_ranges() {
     let p = w.decode(&[0.5, -1.0, 0.0, 0.0, 2.0, 0.0]).unwrap();
     assert_eq!(p.coupling, vec![0.0, 0.5, -1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0], "clamped to ±1, diagonal zero");
     assert_eq!(p.input_model, InputModel::Shan);
-    assert!(w.decode(&[0.0; 5]).unwrap_err().contains("needs 6"));
-    assert!(w.decode(&[f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0]).unwrap_err().contains("not finite"));
+    assert!(matches!(w.decode(&[0.0; 5]).unwrap_err(), cpggym_env::cpg::GenomeError::Length { genes: 5, needed: 6, .. }));
+    assert!(w.decode(&[0.0; 5]).unwrap_err().to_string().contains("needs 6"));
+    assert_eq!(w.decode(&[0.0, f64::NAN, 0.0, 0.0, 0.0, 0.0]).unwrap_err(), cpggym_env::cpg::GenomeError::NotFinite { gene: 1 });
 
     let f = GenomeLayout::new(GenomeKind::Full, 2, 0.25, InputModel::Liu, Tonic::default());
     assert_eq!(f.len(), 2 + 12);

@@ -182,25 +182,30 @@ fn presets_load_and_mean_what_they_say() {
         Env::new(c).unwrap();
     }
     let e = EnvConfig::preset("bioloid3-moon").unwrap_err();
-    assert!(e.contains("bioloid8-arm"), "{e}");
+    assert_eq!(e.key, "preset");
+    assert!(e.reason.contains("bioloid8-arm"), "{e}");
 }
 
 #[test]
 fn config_errors_name_the_key() {
-    let e = EnvConfig::from_toml("dofs = 8").unwrap_err();
-    assert!(e.contains("dofs"), "{e}");
-    let e = EnvConfig::from_toml("dof = 7").unwrap_err();
-    assert!(e.contains("dof"), "{e}");
-    let e = EnvConfig::from_toml("[sim]\nfrictoin = 1.0").unwrap_err();
-    assert!(e.contains("frictoin"), "{e}");
-    let e = EnvConfig::from_toml("[sim]\ndt = -1.0").unwrap_err();
-    assert!(e.contains("sim.dt"), "{e}");
-    let e = EnvConfig::from_toml("fitness = \"fastest\"").unwrap_err();
-    assert!(e.contains("fastest") || e.contains("fitness"), "{e}");
+    // A document that does not fit the typed config: toml's message names the key.
+    for (doc, named) in [("dofs = 8", "dofs"), ("[sim]\nfrictoin = 1.0", "frictoin"), ("fitness = \"fastest\"", "fastest")] {
+        let e = EnvConfig::from_toml(doc).unwrap_err();
+        assert!(e.to_string().contains(named), "{doc}: {e}");
+    }
+    // A value out of range: the error carries its key.
+    for (doc, key) in [("dof = 7", "dof"), ("[sim]\ndt = -1.0", "sim.dt"), ("[sim.servo]\nstiffness = -1.0", "sim.servo"), ("control_hz = 0.0", "control_hz")] {
+        let e = EnvConfig::from_toml(doc).unwrap_err();
+        assert_eq!(e.key, key, "{doc}: {e}");
+        assert!(e.to_string().starts_with(key), "{e}");
+    }
     let base = EnvConfig::default();
     let mut t = toml::Table::new();
     t.insert("episode_secs".into(), toml::Value::Float(3.0));
-    assert!(base.with_overrides(&t).unwrap_err().contains("episode_secs"));
+    let e = base.with_overrides(&t).unwrap_err();
+    assert_eq!((e.key.as_str(), e.reason.as_str()), ("episode_secs", "unknown config key"));
+    let e = cpggym_env::env::config::parse_overrides(&["gain".to_string()]).unwrap_err();
+    assert_eq!(e.key, "gain");
 }
 
 #[test]
@@ -224,7 +229,9 @@ fn overrides_accept_the_kwargs_users_type() {
     assert_eq!(c.tonic.amplitude, 0.3);
     assert_eq!(c.sim.dt, 0.01);
     let bad: toml::Table = toml::from_str("servo = \"bouncy\"").unwrap();
-    assert!(EnvConfig::default().with_overrides(&bad).unwrap_err().contains("bouncy"));
+    let e = EnvConfig::default().with_overrides(&bad).unwrap_err();
+    assert_eq!(e.key, "servo");
+    assert!(e.reason.contains("bouncy"), "{e}");
 }
 
 #[test]

@@ -2,6 +2,7 @@
 //! of which joint, and the processing parameters, each with a documented default.
 
 use super::DataError;
+use cpggym_env::ConfigError;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -144,53 +145,53 @@ impl Mapping {
     pub fn from_file(path: &Path) -> Result<Self, DataError> {
         let text = std::fs::read_to_string(path).map_err(|e| DataError::Io { path: path.to_path_buf(), source: e })?;
         let m: Mapping = toml::from_str(&text).map_err(|e| DataError::Invalid(format!("{}: {e}", path.display())))?;
-        m.validate().map_err(|e| DataError::Invalid(format!("{}: {e}", path.display())))?;
+        m.validate().map_err(|e| e.from_source(&path.display().to_string()))?;
         Ok(m)
     }
 
     /// Checks values; errors name the key.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ConfigError> {
         if self.joints.is_empty() {
-            return Err("no [[joint]] entries: say which channel is the reference of which joint".into());
+            return Err(ConfigError::new("joint", "no [[joint]] entries: say which channel is the reference of which joint"));
         }
         for j in &self.joints {
             if !j.channel.contains(':') {
-                return Err(format!("joint {}: channel '{}' must be device:channel", j.name, j.channel));
+                return Err(ConfigError::new(format!("joint.{}.channel", j.name), format!("'{}' must be device:channel", j.channel)));
             }
             if j.sign != 1.0 && j.sign != -1.0 {
-                return Err(format!("joint {}: sign must be 1 or -1, got {}", j.name, j.sign));
+                return Err(ConfigError::new(format!("joint.{}.sign", j.name), format!("must be 1 or -1, got {}", j.sign)));
             }
             if self.joints.iter().filter(|o| o.name == j.name).count() > 1 {
-                return Err(format!("joint {} is mapped twice", j.name));
+                return Err(ConfigError::new(format!("joint.{}", j.name), "is mapped twice"));
             }
         }
         if !(self.lowpass_hz.is_finite() && self.lowpass_hz >= 0.0) {
-            return Err(format!("lowpass_hz must be >= 0, got {}", self.lowpass_hz));
+            return Err(ConfigError::new("lowpass_hz", format!("must be >= 0, got {}", self.lowpass_hz)));
         }
         let [a, b] = self.stride_range;
         if !(a.is_finite() && b.is_finite() && a > 0.0 && b > a) {
-            return Err(format!("stride_range must be [min, max] with 0 < min < max, got [{a}, {b}]"));
+            return Err(ConfigError::new("stride_range", format!("must be [min, max] with 0 < min < max, got [{a}, {b}]")));
         }
         if !(self.activity_fraction >= 0.0 && self.activity_fraction < 1.0) {
-            return Err(format!("activity_fraction must be in [0, 1), got {}", self.activity_fraction));
+            return Err(ConfigError::new("activity_fraction", format!("must be in [0, 1), got {}", self.activity_fraction)));
         }
         if !(self.pitch.time_constant_s.is_finite() && self.pitch.time_constant_s > 0.0) {
-            return Err(format!("pitch.time_constant_s must be > 0, got {}", self.pitch.time_constant_s));
+            return Err(ConfigError::new("pitch.time_constant_s", format!("must be > 0, got {}", self.pitch.time_constant_s)));
         }
         let j = &self.jump;
         if !(j.free_fall_g > 0.0 && j.free_fall_g < 1.0 && j.min_flight_s > 0.0 && j.margin_s >= 0.0) {
-            return Err("jump: free_fall_g in (0, 1), min_flight_s > 0, margin_s >= 0".into());
+            return Err(ConfigError::new("jump", "free_fall_g in (0, 1), min_flight_s > 0, margin_s >= 0"));
         }
         match &self.format {
             Format::Csv { time_scale, .. } if !(time_scale.is_finite() && *time_scale > 0.0) => {
-                return Err(format!("format.time_scale must be > 0, got {time_scale}"));
+                return Err(ConfigError::new("format.time_scale", format!("must be > 0, got {time_scale}")));
             }
             Format::Table { rate_hz, columns } => {
                 if !(rate_hz.is_finite() && *rate_hz > 0.0) {
-                    return Err(format!("format.rate_hz must be > 0, got {rate_hz}"));
+                    return Err(ConfigError::new("format.rate_hz", format!("must be > 0, got {rate_hz}")));
                 }
                 if columns.is_empty() {
-                    return Err("format.columns is empty".into());
+                    return Err(ConfigError::new("format.columns", "is empty"));
                 }
             }
             _ => {}

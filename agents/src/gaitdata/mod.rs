@@ -44,6 +44,9 @@ pub enum DataError {
     /// The data as a whole cannot be used.
     #[error("{0}")]
     Invalid(String),
+    /// The mapping names a bad value.
+    #[error("mapping: {0}")]
+    Mapping(#[from] cpggym_env::ConfigError),
 }
 
 /// One sampled channel: times (s, on the device's clock) and values.

@@ -106,7 +106,7 @@ fn channel<'a>(recs: &'a [Recording], addr: &str) -> Result<&'a Series, DataErro
 
 /// Runs the pipeline: recordings and mapping in, reference signals at `dt` out.
 pub fn prepare(mut recs: Vec<Recording>, mapping: &Mapping, dt: f64) -> Result<Reference, DataError> {
-    mapping.validate().map_err(DataError::Invalid)?;
+    mapping.validate()?;
     if !(dt.is_finite() && dt > 0.0) {
         return Err(DataError::Invalid(format!("resampling step must be > 0, got {dt}")));
     }

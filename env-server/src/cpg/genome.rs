@@ -9,6 +9,29 @@ use super::oscillator::OscillatorParams;
 use super::tonic::Tonic;
 use serde::{Deserialize, Serialize};
 
+/// A genome that does not fit its layout.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum GenomeError {
+    /// Too many or too few genes.
+    #[error("genome has {genes} genes, the {kind:?} layout over {oscillators} oscillators needs {needed}")]
+    Length {
+        /// Genes given.
+        genes: usize,
+        /// The layout's kind.
+        kind: GenomeKind,
+        /// Oscillators in the network.
+        oscillators: usize,
+        /// Genes the layout needs.
+        needed: usize,
+    },
+    /// A gene is NaN or infinite.
+    #[error("gene {gene} is not finite")]
+    NotFinite {
+        /// Its index.
+        gene: usize,
+    },
+}
+
 /// Which parameters the genome carries.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
@@ -106,12 +129,12 @@ impl GenomeLayout {
 
     /// Decodes a genome. Genes outside [−1, 1] are clamped; a wrong length or a
     /// non-finite gene is an error.
-    pub fn decode(&self, genes: &[f64]) -> Result<CpgParams, String> {
+    pub fn decode(&self, genes: &[f64]) -> Result<CpgParams, GenomeError> {
         if genes.len() != self.len() {
-            return Err(format!("genome has {} genes, the {:?} layout over {} oscillators needs {}", genes.len(), self.kind, self.n, self.len()));
+            return Err(GenomeError::Length { genes: genes.len(), kind: self.kind, oscillators: self.n, needed: self.len() });
         }
         if let Some(k) = genes.iter().position(|g| !g.is_finite()) {
-            return Err(format!("gene {k} is not finite"));
+            return Err(GenomeError::NotFinite { gene: k });
         }
         let g = |k: usize| genes[k].clamp(-1.0, 1.0);
         let r = &self.ranges;

@@ -6,7 +6,7 @@ pub mod network;
 pub mod oscillator;
 pub mod tonic;
 
-pub use genome::{GenomeKind, GenomeLayout, GenomeRanges};
+pub use genome::{GenomeError, GenomeKind, GenomeLayout, GenomeRanges};
 pub use network::{CpgParams, InputModel, Network};
 pub use oscillator::{OscillatorParams, OscillatorState};
 pub use tonic::Tonic;

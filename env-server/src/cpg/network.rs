@@ -6,6 +6,7 @@
 
 use super::oscillator::{OscillatorParams, OscillatorState};
 use super::tonic::Tonic;
+use crate::error::ConfigError;
 use serde::{Deserialize, Serialize};
 
 /// How oscillators feed each other (report §2.1.4).
@@ -66,18 +67,25 @@ impl CpgParams {
     }
 
     /// Checks that every per-oscillator vector has length `n` and the matrix `n × n`.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ConfigError> {
         let n = self.len();
         let lens = [self.tonic.len(), self.gain.len(), self.offset.len()];
         if lens.iter().any(|&l| l != n) || self.coupling.len() != n * n {
-            return Err(format!(
-                "inconsistent CPG sizes: {n} oscillators, {} tonics, {} gains, {} offsets, {} coupling entries (need {})",
-                lens[0], lens[1], lens[2], self.coupling.len(), n * n
+            return Err(ConfigError::new(
+                "cpg",
+                format!(
+                    "inconsistent sizes: {n} oscillators, {} tonics, {} gains, {} offsets, {} coupling entries (need {})",
+                    lens[0],
+                    lens[1],
+                    lens[2],
+                    self.coupling.len(),
+                    n * n
+                ),
             ));
         }
         for (i, p) in self.oscillators.iter().enumerate() {
             if !(p.tau_u > 0.0 && p.tau_v > 0.0) {
-                return Err(format!("oscillator {i}: time constants must be positive"));
+                return Err(ConfigError::new(format!("cpg.oscillators[{i}]"), "time constants must be positive"));
             }
         }
         Ok(())
@@ -96,7 +104,7 @@ pub struct Network {
 
 impl Network {
     /// A network at the Table 1 initial state, or why `params` are inconsistent.
-    pub fn new(params: CpgParams) -> Result<Self, String> {
+    pub fn new(params: CpgParams) -> Result<Self, ConfigError> {
         params.validate()?;
         let n = params.len();
         Ok(Self { params, states: vec![OscillatorState::default(); n], t: 0.0, z1: vec![0.0; n], z2: vec![0.0; n] })

@@ -7,6 +7,7 @@
 
 use super::bus::{ftdi_latency_ms, latency_warning, Bus, BusConfig, BusError};
 use super::control_table as ct;
+use crate::error::ConfigError;
 use crate::robot::{Robot, RobotError, RobotModel, TorsoState};
 use rapier3d::math::{Rotation, Vector};
 use serde::{Deserialize, Serialize};
@@ -44,29 +45,30 @@ impl Default for DxlConfig {
 
 impl DxlConfig {
     /// Reads a TOML file of these settings; errors name the file and the key.
-    pub fn from_file(path: &std::path::Path) -> Result<Self, String> {
-        let text = std::fs::read_to_string(path).map_err(|e| format!("reading {}: {e}", path.display()))?;
-        let cfg: Self = toml::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
-        cfg.validate().map_err(|e| format!("{}: {e}", path.display()))?;
+    pub fn from_file(path: &std::path::Path) -> Result<Self, ConfigError> {
+        let source = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError::document(format!("reading {source}: {e}")))?;
+        let cfg: Self = toml::from_str(&text).map_err(|e| ConfigError::from(e).from_source(&source))?;
+        cfg.validate().map_err(|e| e.from_source(&source))?;
         Ok(cfg)
     }
 
     /// Checks ranges; errors name the key.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ConfigError> {
         if !(self.control_hz.is_finite() && self.control_hz > 0.0 && self.control_hz <= 500.0) {
-            return Err(format!("control_hz must be in (0, 500], got {}", self.control_hz));
+            return Err(ConfigError::new("control_hz", format!("must be in (0, 500], got {}", self.control_hz)));
         }
         if !(self.max_speed > 0.0 && self.max_speed <= 12.0) {
-            return Err(format!("max_speed must be in (0, 12] rad/s, got {}", self.max_speed));
+            return Err(ConfigError::new("max_speed", format!("must be in (0, 12] rad/s, got {}", self.max_speed)));
         }
         if !(self.torque_limit > 0.0 && self.torque_limit <= 1.0) {
-            return Err(format!("torque_limit must be in (0, 1], got {}", self.torque_limit));
+            return Err(ConfigError::new("torque_limit", format!("must be in (0, 1], got {}", self.torque_limit)));
         }
         if !(self.soft_start_s >= 0.0 && self.soft_start_s <= 30.0) {
-            return Err(format!("soft_start_s must be in [0, 30], got {}", self.soft_start_s));
+            return Err(ConfigError::new("soft_start_s", format!("must be in [0, 30], got {}", self.soft_start_s)));
         }
         if self.bus.timeout_ms == 0 || self.bus.timeout_ms > 1000 {
-            return Err(format!("bus.timeout_ms must be in 1..=1000, got {}", self.bus.timeout_ms));
+            return Err(ConfigError::new("bus.timeout_ms", format!("must be in 1..=1000, got {}", self.bus.timeout_ms)));
         }
         Ok(())
     }
@@ -255,10 +257,10 @@ impl Robot for DxlRobot {
 
     fn set_targets(&mut self, targets: &[f32]) -> Result<(), RobotError> {
         if targets.len() != self.controlled.len() {
-            return Err(RobotError::Config(format!("{} targets for {} joints", targets.len(), self.controlled.len())));
+            return Err(RobotError::config("targets", format!("{} targets for {} joints", targets.len(), self.controlled.len())));
         }
         if let Some(i) = targets.iter().position(|t| !t.is_finite()) {
-            return Err(RobotError::Config(format!("target {i} is not finite")));
+            return Err(RobotError::config("targets", format!("target {i} is not finite")));
         }
         for (&k, &t) in self.controlled.iter().zip(targets) {
             self.goals[k] = self.model.joints[k].clamp(t);

@@ -3,6 +3,7 @@
 
 use super::fitness::{Fitness, GaitWeights};
 use crate::cpg::{GenomeKind, GenomeRanges, InputModel, Tonic};
+use crate::error::ConfigError;
 use crate::robot::{PoseName, SimConfig};
 use serde::{Deserialize, Serialize};
 
@@ -108,39 +109,39 @@ pub const EIGHT_DOF: [&str; 8] =
 
 impl EnvConfig {
     /// Parses a TOML document. Unknown keys are errors that name the key.
-    pub fn from_toml(text: &str) -> Result<Self, String> {
-        let cfg: Self = toml::from_str(text).map_err(|e| e.to_string())?;
+    pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
+        let cfg: Self = toml::from_str(text)?;
         cfg.validate()?;
         Ok(cfg)
     }
 
     /// Reads a TOML file.
-    pub fn from_file(path: &std::path::Path) -> Result<Self, String> {
-        let text = std::fs::read_to_string(path).map_err(|e| format!("reading {}: {e}", path.display()))?;
-        Self::from_toml(&text).map_err(|e| format!("{}: {e}", path.display()))
+    pub fn from_file(path: &std::path::Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError::document(format!("reading {}: {e}", path.display())))?;
+        Self::from_toml(&text).map_err(|e| e.from_source(&path.display().to_string()))
     }
 
     /// A bundled preset by name.
-    pub fn preset(name: &str) -> Result<Self, String> {
+    pub fn preset(name: &str) -> Result<Self, ConfigError> {
         let (_, text) = PRESETS.iter().find(|(n, _)| *n == name).ok_or_else(|| {
             let names: Vec<&str> = PRESETS.iter().map(|p| p.0).collect();
-            format!("unknown preset `{name}` (known: {})", names.join(", "))
+            ConfigError::new("preset", format!("unknown preset `{name}` (known: {})", names.join(", ")))
         })?;
-        Self::from_toml(text).map_err(|e| format!("preset {name}: {e}"))
+        Self::from_toml(text).map_err(|e| e.from_source(&format!("preset {name}")))
     }
 
     /// A copy with `overrides` applied. Keys are config keys (`dof`, `sim.dt`, or a
     /// nested table), plus shorthands: `support`, `friction`, `restitution`,
     /// `self_collision`, `engine` and `servo` (a preset name or a table) go to `sim`, and `preset` names the starting preset. A bad key or
     /// value is an error naming it.
-    pub fn with_overrides(&self, overrides: &toml::Table) -> Result<Self, String> {
+    pub fn with_overrides(&self, overrides: &toml::Table) -> Result<Self, ConfigError> {
         let mut base = match overrides.get("preset") {
             Some(toml::Value::String(p)) => Self::preset(p)?,
-            Some(other) => return Err(format!("preset: expected a preset name, got {other}")),
+            Some(other) => return Err(ConfigError::new("preset", format!("expected a preset name, got {other}"))),
             None => self.clone(),
         };
-        let mut tree = toml::Value::try_from(&base).map_err(|e| e.to_string())?;
-        let root = tree.as_table_mut().ok_or("config is not a table")?;
+        let mut tree = toml::Value::try_from(&base).map_err(|e| ConfigError::document(e.to_string()))?;
+        let root = tree.as_table_mut().ok_or_else(|| ConfigError::document("config is not a table"))?;
         for (key, value) in overrides {
             if key == "preset" {
                 continue;
@@ -151,21 +152,21 @@ impl EnvConfig {
                 "tonic" => match value {
                     toml::Value::Integer(_) | toml::Value::Float(_) => {
                         let level = value.as_float().or(value.as_integer().map(|i| i as f64)).unwrap_or(1.0);
-                        (vec![], "tonic", toml::Value::try_from(Tonic::constant(level)).map_err(|e| e.to_string())?)
+                        (vec![], "tonic", toml::Value::try_from(Tonic::constant(level)).map_err(|e| ConfigError::new("tonic", e.to_string()))?)
                     }
                     toml::Value::Array(a) => {
                         let f: Vec<f64> = a.iter().filter_map(|x| x.as_float().or(x.as_integer().map(|i| i as f64))).collect();
                         let [l, amp, hz] = f.as_slice() else {
-                            return Err("tonic: a list must be [level, amplitude, frequency]".into());
+                            return Err(ConfigError::new("tonic", "a list must be [level, amplitude, frequency]"));
                         };
-                        (vec![], "tonic", toml::Value::try_from(Tonic::oscillating(*l, *amp, *hz)).map_err(|e| e.to_string())?)
+                        (vec![], "tonic", toml::Value::try_from(Tonic::oscillating(*l, *amp, *hz)).map_err(|e| ConfigError::new("tonic", e.to_string()))?)
                     }
                     other => (vec![], "tonic", other.clone()),
                 },
                 "servo" => match value {
                     toml::Value::String(name) => {
-                        let p = crate::robot::ServoParams::preset(name).map_err(|e| format!("servo: {e}"))?;
-                        (vec!["sim"], "servo", toml::Value::try_from(p).map_err(|e| e.to_string())?)
+                        let p = crate::robot::ServoParams::preset(name)?;
+                        (vec!["sim"], "servo", toml::Value::try_from(p).map_err(|e| ConfigError::new("servo", e.to_string()))?)
                     }
                     other => (vec!["sim"], "servo", other.clone()),
                 },
@@ -180,10 +181,10 @@ impl EnvConfig {
                 t = t
                     .get_mut(*p)
                     .and_then(|v| v.as_table_mut())
-                    .ok_or_else(|| format!("unknown config key `{key}`"))?;
+                    .ok_or_else(|| ConfigError::new(key.as_str(), "unknown config key"))?;
             }
             if !t.contains_key(leaf) {
-                return Err(format!("unknown config key `{key}`"));
+                return Err(ConfigError::new(key.as_str(), "unknown config key"));
             }
             // Integers where floats are expected are what users type; widen them.
             let value = match (t.get(leaf), value) {
@@ -192,53 +193,53 @@ impl EnvConfig {
             };
             t.insert(leaf.to_string(), value);
         }
-        base = tree.try_into().map_err(|e: toml::de::Error| e.to_string())?;
+        base = tree.try_into()?;
         base.validate()?;
         Ok(base)
     }
 
     /// Checks every range. Errors name the key.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ConfigError> {
         if self.dof != 18 && self.dof != 8 {
-            return Err(format!("dof must be 18 or 8, got {}", self.dof));
+            return Err(ConfigError::new("dof", format!("must be 18 or 8, got {}", self.dof)));
         }
         if !(self.cpg_dt.is_finite() && self.cpg_dt > 0.0 && self.cpg_dt <= 0.05) {
-            return Err(format!("cpg_dt must be in (0, 0.05] s, got {}", self.cpg_dt));
+            return Err(ConfigError::new("cpg_dt", format!("must be in (0, 0.05] s, got {}", self.cpg_dt)));
         }
         if !(self.episode_seconds.is_finite() && self.episode_seconds > 0.0 && self.episode_seconds <= 3600.0) {
-            return Err(format!("episode_seconds must be in (0, 3600], got {}", self.episode_seconds));
+            return Err(ConfigError::new("episode_seconds", format!("must be in (0, 3600], got {}", self.episode_seconds)));
         }
         if !(self.control_hz.is_finite() && self.control_hz > 0.0 && self.control_hz <= 1000.0) {
-            return Err(format!("control_hz must be in (0, 1000], got {}", self.control_hz));
+            return Err(ConfigError::new("control_hz", format!("must be in (0, 1000], got {}", self.control_hz)));
         }
         if !(self.gain.is_finite() && self.gain >= 0.0 && self.gain <= 2.0) {
-            return Err(format!("gain must be in [0, 2] rad, got {}", self.gain));
+            return Err(ConfigError::new("gain", format!("must be in [0, 2] rad, got {}", self.gain)));
         }
         if !(self.fall_height_fraction.is_finite() && (0.0..1.0).contains(&self.fall_height_fraction)) {
-            return Err(format!("fall_height_fraction must be in [0, 1), got {}", self.fall_height_fraction));
+            return Err(ConfigError::new("fall_height_fraction", format!("must be in [0, 1), got {}", self.fall_height_fraction)));
         }
         if !(self.fall_tilt_deg.is_finite() && self.fall_tilt_deg > 0.0 && self.fall_tilt_deg <= 180.0) {
-            return Err(format!("fall_tilt_deg must be in (0, 180], got {}", self.fall_tilt_deg));
+            return Err(ConfigError::new("fall_tilt_deg", format!("must be in (0, 180], got {}", self.fall_tilt_deg)));
         }
         if !(self.reset_noise.is_finite() && (0.0..=0.5).contains(&self.reset_noise)) {
-            return Err(format!("reset_noise must be in [0, 0.5] rad, got {}", self.reset_noise));
+            return Err(ConfigError::new("reset_noise", format!("must be in [0, 0.5] rad, got {}", self.reset_noise)));
         }
         let t = &self.tonic;
         if ![t.level, t.amplitude, t.frequency].iter().all(|v| v.is_finite()) || t.frequency < 0.0 {
-            return Err("tonic: level, amplitude and frequency must be finite, frequency >= 0".into());
+            return Err(ConfigError::new("tonic", "level, amplitude and frequency must be finite, frequency >= 0"));
         }
         if self.base_genome.iter().any(|g| !g.is_finite()) {
-            return Err("base_genome: every gene must be finite".into());
+            return Err(ConfigError::new("base_genome", "every gene must be finite"));
         }
         self.sim.validate()?;
         let sim_dt = self.sim.dt as f64;
         // Bounds the work one request can ask of the server (a gait-mode step runs the
         // whole episode).
         if self.episode_seconds / sim_dt > 2.0e6 {
-            return Err(format!("episode_seconds / sim.dt = {:.0} physics steps per episode, at most 2000000", self.episode_seconds / sim_dt));
+            return Err(ConfigError::new("episode_seconds", format!("episode_seconds / sim.dt = {:.0} physics steps per episode, at most 2000000", self.episode_seconds / sim_dt)));
         }
         if self.mode == Mode::Cpg && ratio(1.0 / self.control_hz, sim_dt).is_none() {
-            return Err(format!("the control period 1/control_hz ({}) must be a whole multiple of sim.dt ({sim_dt})", 1.0 / self.control_hz));
+            return Err(ConfigError::new("control_hz", format!("the control period 1/control_hz ({}) must be a whole multiple of sim.dt ({sim_dt})", 1.0 / self.control_hz)));
         }
         Ok(())
     }
@@ -253,14 +254,14 @@ pub(crate) fn ratio(a: f64, b: f64) -> Option<usize> {
 
 /// Parses command-line overrides `KEY=VALUE` (TOML values; a bare word is a string) into
 /// a table for [`EnvConfig::with_overrides`]. Errors name the offending argument.
-pub fn parse_overrides(items: &[String]) -> Result<toml::Table, String> {
+pub fn parse_overrides(items: &[String]) -> Result<toml::Table, ConfigError> {
     let mut t = toml::Table::new();
     for item in items {
-        let (k, v) = item.split_once('=').ok_or_else(|| format!("`{item}`: expected KEY=VALUE"))?;
+        let (k, v) = item.split_once('=').ok_or_else(|| ConfigError::new(item.as_str(), "expected KEY=VALUE"))?;
         let doc: toml::Table = toml::from_str(&format!("v = {v}"))
             .or_else(|_| toml::from_str(&format!("v = {}", toml::Value::String(v.to_string()))))
-            .map_err(|e| format!("`{item}`: value is not TOML: {e}"))?;
-        let value = doc.get("v").cloned().ok_or_else(|| format!("`{item}`: no value"))?;
+            .map_err(|e| ConfigError::new(k.trim(), format!("value is not TOML: {e}")))?;
+        let value = doc.get("v").cloned().ok_or_else(|| ConfigError::new(k.trim(), "no value"))?;
         t.insert(k.trim().to_string(), value);
     }
     Ok(t)

@@ -14,6 +14,7 @@ pub use fitness::{EpisodeSummary, Fitness, GaitWeights};
 pub use observation::ObservationLayout;
 
 use crate::cpg::{CpgParams, GenomeLayout, Network};
+use crate::error::ConfigError;
 use crate::robot::{Robot, RobotError, RobotModel, SimRobot, Support};
 use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
@@ -33,7 +34,7 @@ pub const OFFSET_RANGE: f64 = 0.4;
 pub enum EnvError {
     /// Invalid configuration.
     #[error("invalid config: {0}")]
-    Config(String),
+    Config(#[from] ConfigError),
     /// `step` before the first `reset`.
     #[error("step before reset: call reset first")]
     NotReset,
@@ -170,19 +171,19 @@ pub struct Env {
 impl Env {
     /// An environment over the bundled Bioloid model.
     pub fn new(cfg: EnvConfig) -> Result<Self, EnvError> {
-        let model = RobotModel::bioloid().map_err(|e| EnvError::Config(e.to_string()))?;
+        let model = RobotModel::bioloid().map_err(|e| ConfigError::new("model", e.to_string()))?;
         Self::with_model(cfg, Arc::new(model))
     }
 
     /// An environment over a given robot model.
     pub fn with_model(cfg: EnvConfig, model: Arc<RobotModel>) -> Result<Self, EnvError> {
-        cfg.validate().map_err(EnvError::Config)?;
+        cfg.validate()?;
         let controlled: Vec<usize> = if cfg.dof == 18 {
             (0..model.joints.len()).collect()
         } else {
             EIGHT_DOF
                 .iter()
-                .map(|n| model.joint_index(n).ok_or_else(|| EnvError::Config(format!("model lacks joint {n}"))))
+                .map(|n| model.joint_index(n).ok_or_else(|| EnvError::Config(ConfigError::new("dof", format!("the model lacks joint {n}")))))
                 .collect::<Result<_, _>>()?
         };
         let neutral_all: Vec<f32> = model.joints.iter().map(|j| j.pose(cfg.neutral_pose)).collect();
@@ -193,7 +194,7 @@ impl Env {
         let base = if cfg.base_genome.is_empty() {
             layout.base.clone()
         } else {
-            layout.decode(&cfg.base_genome).map_err(|e| EnvError::Config(format!("base_genome: {e}")))?
+            layout.decode(&cfg.base_genome).map_err(|e| ConfigError::new("base_genome", e.to_string()))?
         };
         let joints: Vec<(String, f32, f32)> =
             controlled.iter().map(|&k| (model.joints[k].name.clone(), model.joints[k].lower, model.joints[k].upper)).collect();
@@ -224,7 +225,7 @@ impl Env {
         cfg.sim.dt = robot.dt() as f32;
         let mut env = Self::with_model(cfg, model)?;
         if robot.num_joints() != env.controlled.len() {
-            return Err(EnvError::Config(format!("the robot drives {} joints, dof {} needs {}", robot.num_joints(), env.cfg.dof, env.controlled.len())));
+            return Err(EnvError::Config(ConfigError::new("dof", format!("the robot drives {} joints, dof {} needs {}", robot.num_joints(), env.cfg.dof, env.controlled.len()))));
         }
         env.hardware = Some(robot);
         Ok(env)
@@ -318,7 +319,7 @@ impl Env {
         let mut sim_cfg = self.cfg.sim.clone();
         let mut neutral_all = self.neutral_all.clone();
         if self.cfg.reset_noise > 0.0 {
-            let noise = Normal::new(0.0, self.cfg.reset_noise).map_err(|e| EnvError::Config(e.to_string()))?;
+            let noise = Normal::new(0.0, self.cfg.reset_noise).map_err(|e| ConfigError::new("reset_noise", e.to_string()))?;
             let mut start: Vec<f32> = self.model.joints.iter().map(|j| j.pose(sim_cfg.start_pose)).collect();
             for (k, q) in start.iter_mut().enumerate() {
                 *q = self.model.joints[k].clamp(*q + noise.sample(&mut self.rng) as f32);
@@ -345,7 +346,7 @@ impl Env {
             },
             None => Driven::Sim(Box::new(SimRobot::new(self.model.clone(), sim_cfg, &self.controlled, &neutral_all)?)),
         };
-        let network = Network::new(self.base.clone()).map_err(EnvError::Config)?;
+        let network = Network::new(self.base.clone())?;
         let torso = robot.torso();
         let n = self.controlled.len();
         let summary = EpisodeSummary {
@@ -513,7 +514,7 @@ impl Env {
     /// Runs a whole episode with the network decoded from `genome`.
     fn step_gait(&mut self, action: &[f32]) -> Result<StepResult, EnvError> {
         let genes: Vec<f64> = action.iter().map(|&a| a as f64).collect();
-        let params = self.layout.decode(&genes).map_err(EnvError::BadAction)?;
+        let params = self.layout.decode(&genes).map_err(|e| EnvError::BadAction(e.to_string()))?;
         if let Some(ep) = self.episode.as_mut() {
             *ep.network.params_mut() = params;
         }

@@ -12,6 +12,7 @@ pub use model::{PoseName, RobotModel};
 pub use servo::ServoParams;
 pub use support::{RodParams, Support};
 
+use crate::error::ConfigError;
 use rapier3d::math::{Rotation, Vector};
 
 /// Which robot an environment drives: a simulation built for every episode, or the real
@@ -28,9 +29,10 @@ pub enum RobotKind {
 /// Errors from a robot backend.
 #[derive(Debug, thiserror::Error)]
 pub enum RobotError {
-    /// The backend could not be set up as configured.
+    /// The backend could not be set up as configured, or was called with values that do
+    /// not fit it (targets for the wrong number of joints).
     #[error("robot configuration: {0}")]
-    Config(String),
+    Config(ConfigError),
     /// The hardware failed: a bus error, a missing servo, or a servo protecting itself.
     /// Torque has been switched off.
     #[error("robot hardware: {0}")]
@@ -41,6 +43,13 @@ pub enum RobotError {
         /// Simulated time of the blow-up (s).
         time: f64,
     },
+}
+
+impl RobotError {
+    /// A configuration error of `key`.
+    pub fn config(key: &str, reason: impl Into<String>) -> Self {
+        RobotError::Config(ConfigError::new(key, reason))
+    }
 }
 
 /// The torso's state in the world frame.
@@ -112,6 +121,6 @@ pub trait Robot: Send {
     /// (slowly, on hardware) to `neutral`. A simulation is rebuilt instead, so by
     /// default this is an error.
     fn restart(&mut self, _neutral: &[f32]) -> Result<(), RobotError> {
-        Err(RobotError::Config("this backend is rebuilt for every episode, not restarted".into()))
+        Err(RobotError::config("robot", "this backend is rebuilt for every episode, not restarted"))
     }
 }

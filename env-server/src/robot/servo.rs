@@ -13,6 +13,7 @@
 //! the torque clamp, as back-EMF acts outside the amplifier's saturation: unloaded, the
 //! joint tops out at torque_limit / damping = 6.2 rad/s, as the datasheet says.
 
+use crate::error::ConfigError;
 use serde::{Deserialize, Serialize};
 
 /// Servo parameters. Defaults are the faithful AX-12A; see [`ServoParams::ideal`] for the
@@ -54,19 +55,20 @@ impl ServoParams {
     }
 
     /// A preset by name: `ax12a` or `ideal`.
-    pub fn preset(name: &str) -> Result<Self, String> {
+    pub fn preset(name: &str) -> Result<Self, ConfigError> {
         match name {
             "ax12a" | "default" | "faithful" => Ok(Self::ax12a()),
             "ideal" => Ok(Self::ideal()),
-            other => Err(format!("unknown servo preset `{other}` (expected `ax12a` or `ideal`)")),
+            other => Err(ConfigError::new("servo", format!("unknown servo preset `{other}` (expected `ax12a` or `ideal`)"))),
         }
     }
 
     /// Checks that every field is finite and non-negative, and the stiffness positive.
-    pub fn validate(&self) -> Result<(), String> {
+    /// Errors name the table, `servo`.
+    pub fn validate(&self) -> Result<(), ConfigError> {
         let f = [self.stiffness, self.damping, self.torque_limit, self.speed_limit, self.armature, self.margin];
         if f.iter().any(|v| !v.is_finite() || *v < 0.0) || self.stiffness == 0.0 || self.torque_limit == 0.0 {
-            return Err(format!("servo parameters must be finite, non-negative, with positive stiffness and torque limit: {self:?}"));
+            return Err(ConfigError::new("servo", format!("parameters must be finite, non-negative, with positive stiffness and torque limit: {self:?}")));
         }
         Ok(())
     }

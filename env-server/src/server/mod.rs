@@ -582,7 +582,7 @@ impl Server {
             }
             Some(_) => return Err(Failure::new(Code::BadMessage, "`kwargs` must be a map")),
         }
-        let cfg = EnvConfig::default().with_overrides(&overrides).map_err(|e| Failure::new(Code::BadKwargs, e))?;
+        let cfg = EnvConfig::default().with_overrides(&overrides).map_err(|e| Failure::new(Code::BadKwargs, e.to_string()))?;
         let env = match &self.cfg.robot {
             None => Env::new(cfg).map_err(|e| Failure::new(Code::BadKwargs, e.to_string()))?,
             Some(dxl) => self.make_hardware(cfg, dxl.clone())?,

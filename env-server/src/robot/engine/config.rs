@@ -2,6 +2,7 @@
 //! whichever engine runs it. The `[sim]` table of an environment config.
 
 use super::Engine;
+use crate::error::ConfigError;
 use crate::robot::model::PoseName;
 use crate::robot::servo::ServoParams;
 use crate::robot::support::{RodParams, Support};
@@ -64,26 +65,26 @@ impl Default for SimConfig {
 
 impl SimConfig {
     /// Checks ranges: a positive finite step, at least one iteration, sane coefficients.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ConfigError> {
         if !(self.dt.is_finite() && self.dt >= 1e-4 && self.dt <= 0.05) {
-            return Err(format!("sim.dt must be in [0.0001, 0.05] s, got {}", self.dt));
+            return Err(ConfigError::new("sim.dt", format!("must be in [0.0001, 0.05] s, got {}", self.dt)));
         }
         if self.solver_iterations == 0 || self.solver_iterations > 100 {
-            return Err(format!("sim.solver_iterations must be 1..=100, got {}", self.solver_iterations));
+            return Err(ConfigError::new("sim.solver_iterations", format!("must be 1..=100, got {}", self.solver_iterations)));
         }
         if !(self.friction.is_finite() && self.friction >= 0.0) {
-            return Err(format!("sim.friction must be finite and >= 0, got {}", self.friction));
+            return Err(ConfigError::new("sim.friction", format!("must be finite and >= 0, got {}", self.friction)));
         }
         if !(self.restitution.is_finite() && (0.0..=1.0).contains(&self.restitution)) {
-            return Err(format!("sim.restitution must be in [0, 1], got {}", self.restitution));
+            return Err(ConfigError::new("sim.restitution", format!("must be in [0, 1], got {}", self.restitution)));
         }
         if self.engine == Engine::Tree && self.self_collision {
-            return Err("sim.self_collision: the tree engine has no self-collision (use sim.engine = \"rapier\")".into());
+            return Err(ConfigError::new("sim.self_collision", "the tree engine has no self-collision (use sim.engine = \"rapier\")"));
         }
         if self.engine == Engine::Tree && self.joints != JointModel::Multibody {
-            return Err("sim.joints: impulse joints are rapier's; the tree engine is reduced-coordinate only".into());
+            return Err(ConfigError::new("sim.joints", "impulse joints are rapier's; the tree engine is reduced-coordinate only"));
         }
-        self.servo.validate().map_err(|e| format!("sim.servo: {e}"))
+        self.servo.validate().map_err(|e| e.within("sim"))
     }
 }
 

@@ -235,7 +235,7 @@ impl Robot for SimRobot {
 /// keeps the previous goal rather than poisoning the solver.
 fn set_goals(model: &RobotModel, joints: &[usize], goals: &mut [f32], targets: &[f32]) -> Result<(), RobotError> {
     if targets.len() != joints.len() {
-        return Err(RobotError::Config(format!("{} targets for {} joints", targets.len(), joints.len())));
+        return Err(RobotError::config("targets", format!("{} targets for {} joints", targets.len(), joints.len())));
     }
     for ((g, &t), &k) in goals.iter_mut().zip(targets).zip(joints) {
         if t.is_finite() {
@@ -250,10 +250,10 @@ fn set_goals(model: &RobotModel, joints: &[usize], goals: &mut [f32], targets: &
 fn start_state(model: &RobotModel, cfg: &SimConfig, controlled: &[usize], neutral: &[f32]) -> Result<(Vec<f32>, f32), RobotError> {
     cfg.validate().map_err(RobotError::Config)?;
     if neutral.len() != model.joints.len() {
-        return Err(RobotError::Config(format!("neutral pose has {} angles, the model {} joints", neutral.len(), model.joints.len())));
+        return Err(RobotError::config("neutral_pose", format!("has {} angles, the model {} joints", neutral.len(), model.joints.len())));
     }
     if let Some(&bad) = controlled.iter().find(|&&k| k >= model.joints.len()) {
-        return Err(RobotError::Config(format!("controlled joint index {bad} out of range")));
+        return Err(RobotError::config("dof", format!("controlled joint index {bad} out of range")));
     }
     let start: Vec<f32> = model
         .joints

@@ -135,7 +135,7 @@ impl RapierEngine {
                 .build();
             match cfg.joints {
                 JointModel::Multibody => {
-                    world.insert_multibody_joint(anchor, torso, arm).ok_or_else(|| RobotError::Config("could not attach the support arm".into()))?;
+                    world.insert_multibody_joint(anchor, torso, arm).ok_or_else(|| RobotError::config("sim.support", "could not attach the support arm"))?;
                 }
                 JointModel::Impulse => {
                     world.insert_impulse_joint(anchor, torso, arm);
@@ -181,18 +181,18 @@ impl RapierEngine {
                     JointModel::Multibody => JointRef::Multibody(
                         world
                             .insert_multibody_joint(links[j.parent], links[j.child], data)
-                            .ok_or_else(|| RobotError::Config(format!("could not insert joint {}", j.name)))?,
+                            .ok_or_else(|| RobotError::config("model", format!("could not insert joint {}", j.name)))?,
                     ),
                     JointModel::Impulse => JointRef::Impulse(world.insert_impulse_joint(links[j.parent], links[j.child], data)),
                 });
             }
         }
         for &k in setup.driven {
-            let handle = handles[k].ok_or_else(|| RobotError::Config("missing joint handle".into()))?;
+            let handle = handles[k].ok_or_else(|| RobotError::config("model", "missing joint handle"))?;
             actuators.push(Actuator { joint: k, handle });
         }
         for &k in setup.held {
-            let handle = handles[k].ok_or_else(|| RobotError::Config("missing joint handle".into()))?;
+            let handle = handles[k].ok_or_else(|| RobotError::config("model", "missing joint handle"))?;
             holders.push(Actuator { joint: k, handle });
         }
 
@@ -216,9 +216,9 @@ impl RapierEngine {
     }
 
     fn foot_collider(&self, name: &str) -> Result<ColliderHandle, RobotError> {
-        let li = self.model.link_index(name).ok_or_else(|| RobotError::Config(format!("model has no link {name}")))?;
+        let li = self.model.link_index(name).ok_or_else(|| RobotError::config("model", format!("has no link {name}")))?;
         let body = &self.world.bodies[self.links[li]];
-        body.colliders().first().copied().ok_or_else(|| RobotError::Config(format!("link {name} has no collider")))
+        body.colliders().first().copied().ok_or_else(|| RobotError::config("model", format!("link {name} has no collider")))
     }
 
     /// Writes the start angles into the multibody's generalized coordinates, so its own
@@ -227,7 +227,7 @@ impl RapierEngine {
         let mut disp: Vec<(MultibodyJointHandle, f32)> = Vec::new();
         for (k, h) in handles.iter().enumerate() {
             if let Some(JointRef::Multibody(h)) = h {
-                let (mb, link_id) = self.world.multibody_joints.get(*h).ok_or_else(|| RobotError::Config("stale joint handle".into()))?;
+                let (mb, link_id) = self.world.multibody_joints.get(*h).ok_or_else(|| RobotError::config("model", "stale joint handle"))?;
                 if let Some(link) = mb.link(link_id) {
                     if link.joint().ndofs() == 1 {
                         disp.push((*h, start[k]));

@@ -82,7 +82,7 @@ impl TreeEngine {
             k += 1;
         }
         if order.len() != model.links.len() {
-            return Err(RobotError::Config("the model's links are not one tree from link 0".into()));
+            return Err(RobotError::config("model", "the model's links are not one tree from link 0"));
         }
 
         let mut dof_of_joint = vec![None; model.joints.len()];
@@ -136,7 +136,7 @@ impl TreeEngine {
         let params = WorldParams { dt: cfg.dt as f64, gravity: DVec3::new(0.0, 0.0, -9.81), restitution: cfg.restitution as f64 };
         let world = World::new(bodies, drives, root, params, DVec3::new(0.0, 0.0, start_height as f64), DQuat::IDENTITY, q0.clone()).map_err(RobotError::Config)?;
 
-        let foot = |name: &str| model.link_index(name).map(|li| body_of_link[li]).ok_or_else(|| RobotError::Config(format!("model has no link {name}")));
+        let foot = |name: &str| model.link_index(name).map(|li| body_of_link[li]).ok_or_else(|| RobotError::config("model", format!("has no link {name}")));
         let feet = [foot("r_foot")?, foot("l_foot")?];
         Ok(Self {
             dt: cfg.dt,

@@ -20,6 +20,7 @@
 //! step allocates nothing once its contact rows have been seen once.
 
 use super::contact::Row;
+use crate::error::ConfigError;
 use rapier3d::glamx::{DQuat, DVec3};
 
 /// How the root (the torso) moves relative to the world.
@@ -189,23 +190,23 @@ impl Workspace {
 impl World {
     /// A tree of `bodies` (parents before children, body 0 the root) with `drives` for
     /// its joint coordinates, the root at `root_pos`, `root_rot`, joints at `q`, at rest.
-    pub fn new(bodies: Vec<Body>, drives: Vec<JointDrive>, root: RootJoint, params: WorldParams, root_pos: DVec3, root_rot: DQuat, q: Vec<f64>) -> Result<Self, String> {
+    pub fn new(bodies: Vec<Body>, drives: Vec<JointDrive>, root: RootJoint, params: WorldParams, root_pos: DVec3, root_rot: DQuat, q: Vec<f64>) -> Result<Self, ConfigError> {
         if bodies.first().is_none_or(|b| b.parent.is_some()) {
-            return Err("body 0 must be the root".into());
+            return Err(ConfigError::new("model", "body 0 must be the root"));
         }
         for (i, b) in bodies.iter().enumerate().skip(1) {
             match b.parent {
                 Some(p) if p < i => {}
-                _ => return Err(format!("body {i}'s parent must come before it")),
+                _ => return Err(ConfigError::new("model", format!("body {i}'s parent must come before it"))),
             }
             if let Some(d) = b.dof {
                 if d >= drives.len() {
-                    return Err(format!("body {i}: DoF {d} has no drive"));
+                    return Err(ConfigError::new("model", format!("body {i}: DoF {d} has no drive")));
                 }
             }
         }
         if q.len() != drives.len() {
-            return Err(format!("{} joint angles for {} drives", q.len(), drives.len()));
+            return Err(ConfigError::new("model", format!("{} joint angles for {} drives", q.len(), drives.len())));
         }
         let (root_lin, root_ang) = root.axes();
         let nr = root_lin.len() + root_ang.len();
