@@ -4,8 +4,11 @@ use crate::ga::Evaluation;
 use anyhow::{bail, Context, Result};
 use cpggym_env::robot::RobotModel;
 use cpggym_env::{Env, EnvConfig, Mode};
+use cpggym_env::protocol::{
+    Answer, F32Bin, Field, Hello, HelloReply, Make, MakeReply, OpenMap, Request, Reset, ResetReply, StepMany, StepManyReply, GAIT_ENV_ID, PROTOCOL_VERSION,
+};
 use rayon::prelude::*;
-use rmpv::Value;
+use serde::de::DeserializeOwned;
 use std::sync::Arc;
 
 /// Where genomes are evaluated.
@@ -80,32 +83,20 @@ struct Remote {
     envs: Vec<u64>,
 }
 
-fn pack(v: &Value) -> Vec<u8> {
-    let mut b = Vec::new();
-    let _ = rmpv::encode::write_value(&mut b, v);
-    b
-}
-
-fn field<'a>(v: &'a Value, k: &str) -> Option<&'a Value> {
-    v.as_map()?.iter().find(|(key, _)| key.as_str() == Some(k)).map(|(_, x)| x)
-}
-
-fn m(entries: Vec<(&str, Value)>) -> Value {
-    Value::Map(entries.into_iter().map(|(k, v)| (Value::from(k), v)).collect())
-}
-
 impl Remote {
-    fn request(&self, v: Value, timeout_ms: i64) -> Result<Value> {
-        self.sock.send(pack(&v), 0).with_context(|| format!("sending to {}", self.endpoint))?;
+    /// Sends a request and returns the reply's body, decoded as `T`; an error reply is
+    /// an error naming the endpoint.
+    fn request<T: DeserializeOwned>(&self, req: &Request, timeout_ms: i64) -> Result<T> {
+        let bytes = req.encode().with_context(|| format!("encoding `{}` for {}", req.name(), self.endpoint))?;
+        self.sock.send(bytes, 0).with_context(|| format!("sending to {}", self.endpoint))?;
         if self.sock.poll(zmq::POLLIN, timeout_ms).with_context(|| format!("polling {}", self.endpoint))? == 0 {
             bail!("no answer from {} within {} s", self.endpoint, timeout_ms / 1000);
         }
         let bytes = self.sock.recv_bytes(0)?;
-        let reply = rmpv::decode::read_value(&mut bytes.as_slice()).with_context(|| format!("bad reply from {}", self.endpoint))?;
-        if field(&reply, "ok").and_then(|x| x.as_bool()) != Some(true) {
-            bail!("{} answered an error: {}", self.endpoint, field(&reply, "error").map(|e| e.to_string()).unwrap_or_default());
+        match Answer::<T>::decode(&bytes).with_context(|| format!("bad reply from {}", self.endpoint))? {
+            Answer::Ok(body) => Ok(body),
+            Answer::Err(f) => bail!("{} answered an error: {f}", self.endpoint),
         }
-        Ok(reply)
     }
 }
 
@@ -125,44 +116,28 @@ impl Servers {
         let ctx = zmq::Context::new();
         let mut remotes = Vec::new();
         let mut len = 0;
-        let mut kwargs = vec![(Value::from("preset"), Value::from(preset))];
-        for (k, v) in overrides {
-            kwargs.push((Value::from(k.as_str()), toml_to_mp(v)));
-        }
+        // The preset first, then the overrides over it, as the Python client sends them.
+        let mut preset_only = toml::Table::new();
+        preset_only.insert("preset".into(), toml::Value::String(preset.into()));
+        let mut kwargs = OpenMap::from_toml(&preset_only);
+        kwargs.0.extend(OpenMap::from_toml(overrides).0);
+        let hello = Request::Hello(Hello { protocol: PROTOCOL_VERSION.into(), client: String::from("cpggym-ga").into(), token: Field::Absent });
+        let make = Request::Make(Make { env_id: GAIT_ENV_ID.to_string().into(), kwargs: kwargs.into() });
         for ep in endpoints {
             let sock = ctx.socket(zmq::DEALER)?;
             sock.set_linger(0)?;
             sock.connect(ep).with_context(|| format!("connecting {ep}"))?;
             let mut r = Remote { endpoint: ep.clone(), sock, envs: Vec::new() };
-            r.request(m(vec![("cmd", Value::from("hello")), ("protocol", Value::from(1u64)), ("client", Value::from("cpggym-ga"))]), 10_000)?;
+            r.request::<HelloReply>(&hello, 10_000)?;
             for _ in 0..per_server.max(1) {
-                let spec = r.request(
-                    m(vec![("cmd", Value::from("make")), ("env_id", Value::from("cpggym/BioloidGait-v0")), ("kwargs", Value::Map(kwargs.clone()))]),
-                    30_000,
-                )?;
-                r.envs.push(field(&spec, "env").and_then(|x| x.as_u64()).context("make reply without env")?);
-                len = field(&spec, "action_space").and_then(|s| field(s, "shape")).and_then(|s| s.as_array()).and_then(|a| a.first()).and_then(|x| x.as_u64()).unwrap_or(0) as usize;
+                let spec: MakeReply = r.request(&make, 30_000)?;
+                r.envs.push(spec.env);
+                len = spec.action_space.shape.first().copied().unwrap_or(0) as usize;
             }
             remotes.push(r);
         }
         Ok(Self { remotes, eval_seed, len, timeout_ms: 3_600_000 })
     }
-}
-
-fn toml_to_mp(v: &toml::Value) -> Value {
-    match v {
-        toml::Value::String(s) => Value::from(s.as_str()),
-        toml::Value::Integer(i) => Value::from(*i),
-        toml::Value::Float(f) => Value::from(*f),
-        toml::Value::Boolean(b) => Value::Boolean(*b),
-        toml::Value::Array(a) => Value::Array(a.iter().map(toml_to_mp).collect()),
-        toml::Value::Table(t) => Value::Map(t.iter().map(|(k, v)| (Value::from(k.as_str()), toml_to_mp(v))).collect()),
-        toml::Value::Datetime(d) => Value::from(d.to_string()),
-    }
-}
-
-fn f32_bin(g: &[f64]) -> Value {
-    Value::Binary(g.iter().flat_map(|&x| (x as f32).to_le_bytes()).collect())
 }
 
 impl Evaluator for Servers {
@@ -185,22 +160,19 @@ impl Evaluator for Servers {
                         for chunk in mine.chunks(r.envs.len()) {
                             let envs = &r.envs[..chunk.len()];
                             for &e in envs {
-                                r.request(m(vec![("cmd", Value::from("reset")), ("env", Value::from(e)), ("seed", Value::from(seed))]), 30_000)?;
+                                let reset = Request::Reset(Reset { env: e.into(), seed: seed.into(), options: Field::Absent });
+                                r.request::<ResetReply>(&reset, 30_000)?;
                             }
-                            let reply = r.request(
-                                m(vec![
-                                    ("cmd", Value::from("step_many")),
-                                    ("envs", Value::Array(envs.iter().map(|&e| Value::from(e)).collect())),
-                                    ("actions", Value::Array(chunk.iter().map(|&i| f32_bin(&genomes[i])).collect())),
-                                    ("dtype", Value::from("float32")),
-                                ]),
-                                timeout,
-                            )?;
-                            let res = field(&reply, "results").and_then(|x| x.as_array()).context("step_many reply without results")?;
-                            for (&i, one) in chunk.iter().zip(res) {
-                                let fitness = field(one, "reward").and_then(|x| x.as_f64()).context("result without reward")?;
-                                let sim = field(one, "info").and_then(|x| field(x, "time")).and_then(|x| x.as_f64()).unwrap_or(0.0);
-                                got.push((i, Evaluation { fitness, sim_seconds: sim }));
+                            let step = Request::StepMany(StepMany {
+                                envs: envs.iter().map(|&e| e.into()).collect::<Vec<_>>().into(),
+                                actions: chunk.iter().map(|&i| F32Bin::from_f64s(&genomes[i]).into()).collect::<Vec<_>>().into(),
+                                dtype: String::from("float32").into(),
+                                autoreset: Field::Absent,
+                            });
+                            let reply: StepManyReply = r.request(&step, timeout)?;
+                            for (&i, one) in chunk.iter().zip(reply.results) {
+                                let one = one.into_result().map_err(|f| anyhow::anyhow!("{} answered an error: {f}", r.endpoint))?;
+                                got.push((i, Evaluation { fitness: one.reward, sim_seconds: one.info.time }));
                             }
                         }
                         Ok(got)

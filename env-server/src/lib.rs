@@ -7,6 +7,7 @@ pub mod cpg;
 pub mod dynamixel;
 pub mod robot;
 pub mod env;
+pub mod protocol;
 
 pub use env::{Env, EnvConfig, EnvError, Mode, StepResult};
 pub mod server;
