@@ -886,6 +886,24 @@ mod tests {
     }
 
     #[test]
+    fn the_envs_step_info_and_the_clients_encode_alike() {
+        let info = crate::env::Info {
+            time: 1.5,
+            sim_steps: 300,
+            summary: crate::env::EpisodeSummary { duration: 1.5, max_forward: 0.25, fell: true, ..Default::default() },
+            fitness_name: "gait",
+            fitness: Some(0.125),
+            fell: true,
+            error: Some("physics blew up".into()),
+            unavailable: vec!["torso_pose"],
+        };
+        let sent = rmp_serde::to_vec_named(&info).unwrap();
+        let read: StepInfo = rmp_serde::from_slice(&sent).unwrap();
+        assert_eq!(read.fitness_name, "gait");
+        assert_eq!(rmp_serde::to_vec_named(&read).unwrap(), sent);
+    }
+
+    #[test]
     fn kwargs_from_toml_keep_their_types() {
         let t: toml::Table = toml::from_str("preset = \"bioloid8-arm\"\ngain = 0.25\ndof = 8\n[sim]\ndt = 0.001").unwrap();
         let m = OpenMap::from_toml(&t);
