@@ -439,8 +439,11 @@ pub struct Frame(Vec<(Value, Value)>);
 
 impl Frame {
     /// Decodes a message; anything but a MessagePack map is refused as `bad_message`.
+    /// The map is read by rmpv, as the server always read it, so that bytes it cannot
+    /// read get the same refusal word for word (rmp-serde words them, and a reserved
+    /// marker, differently); its fields are then read through serde.
     pub fn decode(bytes: &[u8]) -> Result<Self, Failure> {
-        match rmp_serde::from_slice::<Value>(bytes) {
+        match rmpv::decode::read_value(&mut &bytes[..]) {
             Ok(Value::Map(m)) => Ok(Self(m)),
             Ok(_) => Err(Failure::new(Code::BadMessage, "request must be a MessagePack map")),
             Err(e) => Err(Failure::new(Code::BadMessage, format!("not MessagePack: {e}"))),
@@ -845,7 +848,8 @@ mod tests {
     fn frames_that_are_no_requests_are_told_apart() {
         let refused = |bytes: &[u8]| Request::decode(bytes).unwrap_err();
         assert_eq!(refused(b"").failure.code, Code::BadMessage);
-        assert!(refused(&[0xc1]).failure.message.starts_with("not MessagePack"));
+        assert!(refused(&[0x81, 0xa3]).failure.message.starts_with("not MessagePack"), "a map cut short");
+        assert_eq!(refused(&[0xc1]).failure.message, "request must be a MessagePack map", "rmpv reads the reserved marker as a value");
         assert_eq!(refused(&wire(&Value::Array(vec![1.into()]))).failure.message, "request must be a MessagePack map");
         let no_cmd = refused(&wire(&map(vec![("cmd", 0.into())])));
         assert_eq!((no_cmd.cmd, no_cmd.failure.code), (None, Code::BadMessage));
