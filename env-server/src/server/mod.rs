@@ -25,7 +25,7 @@ mod worker;
 pub use config::{is_local_endpoint, ServerConfig};
 
 use crate::protocol::{Answer, Code, Failure, Frame};
-use crossbeam_channel::{Receiver, Sender};
+use crossbeam_channel::Sender;
 use dispatch::Handled;
 use reply::ServerAnswer;
 use session::{Limits, Pending, Sessions};
@@ -56,6 +56,7 @@ pub struct Server {
 
 const DONE_ENDPOINT: &str = "inproc://cpggym-done";
 
+/// A socket error, saying what was being done.
 fn sock_err(what: &str, e: zmq::Error) -> anyhow::Error {
     anyhow::anyhow!("{what}: {e}")
 }
@@ -91,25 +92,7 @@ impl Server {
         let done = ctx.socket(zmq::PULL).map_err(|e| sock_err("PULL socket", e))?;
         done.bind(DONE_ENDPOINT).map_err(|e| sock_err("inproc bind", e))?;
         let (tx, rx) = crossbeam_channel::unbounded::<Job>();
-        let mut workers = Vec::new();
-        for i in 0..cfg.workers.max(1) {
-            let push = ctx.socket(zmq::PUSH).map_err(|e| sock_err("PUSH socket", e))?;
-            push.connect(DONE_ENDPOINT).map_err(|e| sock_err("inproc connect", e))?;
-            let rx: Receiver<Job> = rx.clone();
-            let cpus = all_cpus.clone();
-            workers.push(
-                std::thread::Builder::new()
-                    .name(format!("cpggym-worker-{i}"))
-                    .spawn(move || {
-                        if let Some(cpus) = cpus {
-                            // Best effort: a worker left on the I/O thread's CPU is slower, not wrong.
-                            let _ = cpus.apply_to_current_thread();
-                        }
-                        worker::run(rx, push)
-                    })
-                    .map_err(anyhow::Error::from)?,
-            );
-        }
+        let workers = worker::spawn(&ctx, DONE_ENDPOINT, &rx, cfg.workers.max(1), all_cpus)?;
         let limits = Limits { max_queue: cfg.max_queue, max_envs: cfg.max_envs_per_client, idle_timeout: cfg.idle_timeout };
         Ok(Self {
             curve: zmq::has("curve").unwrap_or(false),

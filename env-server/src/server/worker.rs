@@ -3,12 +3,15 @@
 //! anything on the real robot run on a worker, which sends the encoded reply back to the
 //! I/O thread over an inproc socket with a tally for the statistics.
 
+use super::affinity::CpuSet;
 use super::reply;
+use super::sock_err;
 use super::session::{lock, SharedEnv};
 use crate::env::{Env, Info, Mode, StepResult};
 use crate::protocol::{Answer, Code, F32Bin, Failure, Reply, ResetReply, StepManyReply, StepReply};
 use crossbeam_channel::Receiver;
 use rayon::prelude::*;
+use std::thread::JoinHandle;
 use std::time::Instant;
 
 /// What a piece of env work produced: the reply, and what it adds to the statistics.
@@ -145,9 +148,30 @@ impl Tally {
     }
 }
 
+/// Starts `n` worker threads taking jobs from `rx` and pushing replies to `done`; with
+/// `cpus`, each runs on those CPUs (the I/O thread may be pinned to one of them).
+pub(super) fn spawn(ctx: &zmq::Context, done: &str, rx: &Receiver<Job>, n: usize, cpus: Option<CpuSet>) -> anyhow::Result<Vec<JoinHandle<()>>> {
+    let mut workers = Vec::with_capacity(n);
+    for i in 0..n {
+        let push = ctx.socket(zmq::PUSH).map_err(|e| sock_err("PUSH socket", e))?;
+        push.connect(done).map_err(|e| sock_err("inproc connect", e))?;
+        let rx = rx.clone();
+        let cpus = cpus.clone();
+        let thread = std::thread::Builder::new().name(format!("cpggym-worker-{i}")).spawn(move || {
+            if let Some(cpus) = cpus {
+                // Best effort: a worker left on the I/O thread's CPU is slower, not wrong.
+                let _ = cpus.apply_to_current_thread();
+            }
+            run(rx, push)
+        });
+        workers.push(thread.map_err(anyhow::Error::from)?);
+    }
+    Ok(workers)
+}
+
 /// A worker thread: runs jobs until the channel closes, pushing
 /// `[tally, identity, envelope…, reply]` for each.
-pub(super) fn run(rx: Receiver<Job>, push: zmq::Socket) {
+fn run(rx: Receiver<Job>, push: zmq::Socket) {
     while let Ok(job) = rx.recv() {
         let t0 = Instant::now();
         let out = run_guarded(job.work);
