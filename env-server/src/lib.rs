@@ -8,6 +8,7 @@ pub mod dynamixel;
 pub mod error;
 pub mod robot;
 pub mod env;
+pub mod protocol;
 
 pub use env::{Env, EnvConfig, EnvError, Mode, StepResult};
 pub use error::ConfigError;
