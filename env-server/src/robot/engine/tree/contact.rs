@@ -3,7 +3,8 @@
 //! with friction in a circular cone.
 
 use super::dynamics::cholesky_solve;
-use super::world::{Workspace, World};
+use super::workspace::{Row, RowKind, Workspace};
+use super::world::World;
 use rapier3d::glamx::DVec3;
 
 /// Push-out rate of a residual penetration, per step (Baumgarte).
@@ -17,56 +18,6 @@ const CONTACT_MARGIN: f64 = 0.002;
 /// Gauss–Seidel sweeps per step. Each costs about 2·rows·DoF flops, a few per cent of
 /// the step; 16 settle a standing robot's contacts (tested).
 const SWEEPS: usize = 16;
-
-/// A unilateral constraint row: `J·ν ≥ target`, impulse `λ ≥ 0`, or a friction row tied
-/// to the normal before it.
-#[derive(Debug, Clone)]
-pub(super) struct Row {
-    /// Columns of ν this row touches and its coefficients there.
-    cols: Vec<(usize, f64)>,
-    /// M̃⁻¹ Jᵀ, dense.
-    minv_jt: Vec<f64>,
-    /// J M̃⁻¹ Jᵀ.
-    inv_diag: f64,
-    target: f64,
-    pub(super) impulse: f64,
-    kind: RowKind,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq)]
-enum RowKind {
-    /// A normal or a joint limit; `body` is the body whose point it is (for contact
-    /// reports), `usize::MAX` for a limit.
-    Unilateral { body: usize },
-    /// The first of two friction rows after the normal at `normal`.
-    FrictionX { normal: usize, mu: f64 },
-    /// The second.
-    FrictionY,
-}
-
-impl Row {
-    /// An empty row with room for `dofs` columns.
-    pub(super) fn with_capacity(dofs: usize) -> Self {
-        Row { cols: Vec::with_capacity(dofs), minv_jt: Vec::with_capacity(dofs), inv_diag: 0.0, target: 0.0, impulse: 0.0, kind: RowKind::FrictionY }
-    }
-
-    /// The body whose ground contact this row's normal is; `None` for limits and friction.
-    pub(super) fn body(&self) -> Option<usize> {
-        match self.kind {
-            RowKind::Unilateral { body } if body != usize::MAX => Some(body),
-            _ => None,
-        }
-    }
-
-    /// Makes this row's buffers hold a new row, keeping their allocations.
-    fn reset(&mut self, target: f64, kind: RowKind) {
-        self.cols.clear();
-        self.inv_diag = 0.0;
-        self.target = target;
-        self.impulse = 0.0;
-        self.kind = kind;
-    }
-}
 
 /// The next free row of `rows`, reusing a kept one (the workspace holds as many as a
 /// step can need, so the push is only a safeguard).

@@ -4,7 +4,8 @@
 //! M is assembled from each body's Jacobian, which has only the columns of the root and
 //! the body's ancestors' joints: that sparsity is why this engine is fast.
 
-use super::world::{Workspace, World};
+use super::workspace::Workspace;
+use super::world::World;
 use rapier3d::glamx::{DMat3, DQuat, DVec3};
 
 fn world_inertia(rot: DQuat, diag: DVec3) -> DMat3 {

@@ -1,7 +1,8 @@
 //! Kinematics of the tree: poses and Jacobians from the coordinates, velocities and bias
 //! accelerations down the tree, and positions from velocities.
 
-use super::world::{Workspace, World};
+use super::workspace::Workspace;
+use super::world::World;
 use rapier3d::glamx::{DQuat, DVec3};
 
 impl World {

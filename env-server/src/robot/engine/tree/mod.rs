@@ -10,13 +10,15 @@
 //!
 //! The engine itself is split by concept: [`world`] (the tree, its state and one step),
 //! `kinematics` (poses, Jacobians and velocities down the tree), `dynamics` (mass
-//! matrix, bias forces, the servo drives and the factorisation) and `contact` (contact
-//! and limit rows, solved by projected Gauss–Seidel). This file builds the Bioloid in it.
+//! matrix, bias forces, the servo drives and the factorisation), `contact` (contact and
+//! limit rows, solved by projected Gauss–Seidel) and `workspace` (the buffers a step
+//! shares, allocated once). This file builds the Bioloid in it.
 
 mod contact;
 mod dynamics;
 mod kinematics;
 pub mod world;
+mod workspace;
 
 pub use world::{Body, ContactPoint, JointDrive, RootJoint, World, WorldParams};
 

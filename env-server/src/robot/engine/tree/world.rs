@@ -19,7 +19,7 @@
 //! Every buffer a step needs is allocated when the world is built ([`Workspace`]), so a
 //! step allocates nothing once its contact rows have been seen once.
 
-use super::contact::Row;
+use super::workspace::Workspace;
 use crate::error::ConfigError;
 use rapier3d::glamx::{DQuat, DVec3};
 
@@ -142,49 +142,6 @@ pub struct World {
     pub(super) external: Vec<(usize, DVec3)>,
     /// Scratch of one step.
     ws: Workspace,
-}
-
-/// The buffers of one step, kept between steps so that stepping does not allocate.
-#[derive(Debug, Clone, Default)]
-pub(super) struct Workspace {
-    /// Angular velocity of each body.
-    pub w: Vec<DVec3>,
-    /// Linear velocity of each body's centre of mass.
-    pub v: Vec<DVec3>,
-    /// Angular bias acceleration of each body (the part not due to ν̇).
-    pub alpha: Vec<DVec3>,
-    /// Linear bias acceleration of each body's centre of mass.
-    pub acc: Vec<DVec3>,
-    /// The mass matrix, then its Cholesky factor (n×n, row-major).
-    pub mass: Vec<f64>,
-    /// Generalized forces, then accelerations.
-    pub f: Vec<f64>,
-    /// Velocities of the step being taken.
-    pub nu: Vec<f64>,
-    /// Contact and limit rows; the first `num_rows` are this step's, the rest kept for
-    /// their buffers.
-    pub rows: Vec<Row>,
-    /// Rows in use.
-    pub num_rows: usize,
-}
-
-impl Workspace {
-    /// Buffers for a tree of `bodies` bodies and `dofs` velocities whose steps need at
-    /// most `max_rows` rows (three per contact point, two per joint), each touching at
-    /// most `dofs` columns: every row is there from the start, so no step allocates.
-    fn new(bodies: usize, dofs: usize, max_rows: usize) -> Self {
-        Self {
-            w: vec![DVec3::ZERO; bodies],
-            v: vec![DVec3::ZERO; bodies],
-            alpha: vec![DVec3::ZERO; bodies],
-            acc: vec![DVec3::ZERO; bodies],
-            mass: vec![0.0; dofs * dofs],
-            f: vec![0.0; dofs],
-            nu: vec![0.0; dofs],
-            rows: (0..max_rows).map(|_| Row::with_capacity(dofs)).collect(),
-            num_rows: 0,
-        }
-    }
 }
 
 impl World {
