@@ -10,3 +10,4 @@ pub mod env;
 
 pub use env::{Env, EnvConfig, EnvError, Mode, StepResult};
 pub mod server;
+pub mod fidelity;

@@ -29,6 +29,8 @@ enum Command {
     },
     /// A virtual AX-12A chain on a pseudo-terminal, to try the tools without a robot.
     DxlSim(cli::dxl::SimArgs),
+    /// The contact-fidelity suite: closed-form contact cases in each engine and MuJoCo.
+    Fidelity(cli::fidelity::FidelityArgs),
 }
 
 #[derive(clap::Args)]
@@ -155,6 +157,7 @@ fn main() {
         Command::Serve(a) => serve(a),
         Command::Dxl { command } => cli::dxl::run(command),
         Command::DxlSim(a) => cli::dxl::sim(a),
+        Command::Fidelity(a) => cli::fidelity::run(a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

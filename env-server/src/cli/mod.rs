@@ -2,5 +2,6 @@
 
 pub mod bench;
 pub mod dxl;
+pub mod fidelity;
 pub mod rollout;
 pub mod trace;

@@ -40,6 +40,11 @@ pub struct SimConfig {
     /// part of a config file: the environment sets it for reset noise.
     #[serde(skip)]
     pub start_angles: Option<Vec<f32>>,
+    /// Pitch (rad, about world y; positive tips the top towards +x) of the whole robot at
+    /// the start, its lowest corner still just above the ground. Not part of a config
+    /// file: the contact-fidelity suite sets it to stand the robot on its toe edges.
+    #[serde(skip)]
+    pub start_pitch: Option<f32>,
 }
 
 impl Default for SimConfig {
@@ -58,6 +63,7 @@ impl Default for SimConfig {
             engine: Engine::Rapier,
             joints: JointModel::Multibody,
             start_angles: None,
+            start_pitch: None,
         }
     }
 }

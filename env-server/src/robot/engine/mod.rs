@@ -19,7 +19,7 @@ pub use config::{JointModel, SimConfig};
 use super::model::RobotModel;
 use super::servo::ServoCommand;
 use super::{Robot, RobotError, TorsoState};
-use rapier3d::math::{Pose, Vector};
+use rapier3d::math::{Pose, Rotation, Vector};
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
@@ -37,7 +37,7 @@ pub enum Engine {
 }
 
 /// Gap left under the lowest sole at the start, so the first contact is a gentle one.
-const START_GAP: f32 = 0.0005;
+pub const START_GAP: f32 = 0.0005;
 
 /// The state of a backend stopped being finite: the physics blew up.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -60,6 +60,9 @@ pub struct Setup<'a> {
     pub start: &'a [f32],
     /// Height of the torso origin that puts the lowest sole corner just above z = 0 (m).
     pub start_height: f32,
+    /// World pose of the torso at the start: upright at `start_height`, or pitched by
+    /// [`SimConfig::start_pitch`].
+    pub root: Pose,
 }
 
 impl Setup<'_> {
@@ -113,9 +116,9 @@ impl SimRobot {
     /// `controlled` lists the joint indices the controller drives; every other joint holds
     /// its `neutral` angle. `neutral` has one angle per model joint.
     pub fn new(model: Arc<RobotModel>, cfg: SimConfig, controlled: &[usize], neutral: &[f32]) -> Result<Self, RobotError> {
-        let (start, start_height) = start_state(&model, &cfg, controlled, neutral)?;
+        let (start, start_height, root) = start_state(&model, &cfg, controlled, neutral)?;
         let held: Vec<usize> = (0..model.joints.len()).filter(|k| !controlled.contains(k) && !cfg.weld_uncontrolled).collect();
-        let setup = Setup { model: &model, cfg: &cfg, driven: controlled, held: &held, start: &start, start_height };
+        let setup = Setup { model: &model, cfg: &cfg, driven: controlled, held: &held, start: &start, start_height, root };
         let backend: Box<dyn Backend> = match cfg.engine {
             Engine::Rapier => Box::new(rapier::RapierEngine::build(&setup)?),
             Engine::Tree => Box::new(tree::TreeEngine::build(&setup)?),
@@ -246,8 +249,9 @@ fn set_goals(model: &RobotModel, joints: &[usize], goals: &mut [f32], targets: &
 }
 
 /// Start angles of every model joint (the start pose for driven joints, neutral for held
-/// ones) and the torso height that puts the lowest sole corner just above the ground.
-fn start_state(model: &RobotModel, cfg: &SimConfig, controlled: &[usize], neutral: &[f32]) -> Result<(Vec<f32>, f32), RobotError> {
+/// ones), the torso height that puts the lowest sole corner just above the ground, and
+/// the torso's start pose at that height.
+fn start_state(model: &RobotModel, cfg: &SimConfig, controlled: &[usize], neutral: &[f32]) -> Result<(Vec<f32>, f32, Pose), RobotError> {
     cfg.validate().map_err(RobotError::Config)?;
     if neutral.len() != model.joints.len() {
         return Err(RobotError::Config(format!("neutral pose has {} angles, the model {} joints", neutral.len(), model.joints.len())));
@@ -265,8 +269,10 @@ fn start_state(model: &RobotModel, cfg: &SimConfig, controlled: &[usize], neutra
         })
         .collect();
 
-    // Place the robot so that its lowest sole corner is just above z = 0.
-    let poses0 = model.forward_kinematics(Pose::identity(), &start);
+    // Place the robot so that its lowest sole corner is just above z = 0. Unpitched, the
+    // root rotation stays the exact identity (the rollout digests depend on its bits).
+    let rotation = cfg.start_pitch.map(Rotation::from_rotation_y);
+    let poses0 = model.forward_kinematics(rotation.map_or(Pose::identity(), Pose::from_rotation), &start);
     let mut min_z = f32::INFINITY;
     for (li, link) in model.links.iter().enumerate() {
         for b in &link.boxes {
@@ -277,5 +283,7 @@ fn start_state(model: &RobotModel, cfg: &SimConfig, controlled: &[usize], neutra
         }
     }
     let start_height = -min_z + START_GAP;
-    Ok((start, start_height))
+    let translation = Vector::new(0.0, 0.0, start_height);
+    let root = rotation.map_or(Pose::from_translation(translation), |r| Pose::from_parts(translation, r));
+    Ok((start, start_height, root))
 }

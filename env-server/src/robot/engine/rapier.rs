@@ -7,7 +7,7 @@
 //! The support arm is part of the same multibody (an exact x–z–pitch joint to the
 //! world); rods are extra colliders on the torso.
 
-use super::{Backend, BlowUp, JointModel, Setup};
+use super::{Backend, BlowUp, JointModel, Setup, SimConfig};
 use crate::robot::model::RobotModel;
 use crate::robot::servo::ServoParams;
 use crate::robot::support::Support;
@@ -15,7 +15,8 @@ use crate::robot::{RobotError, TorsoState};
 use rapier3d::prelude::*;
 use std::sync::Arc;
 
-const GROUND: Group = Group::GROUP_1;
+/// Collision group of the ground.
+pub const GROUND: Group = Group::GROUP_1;
 const ROBOT: Group = Group::GROUP_2;
 const RODS: Group = Group::GROUP_3;
 
@@ -53,6 +54,43 @@ pub struct RapierEngine {
     start: Vec<f32>,
 }
 
+/// A world with cpggym's gravity and integration parameters (step, solver iterations);
+/// everything else is rapier's default. The robot and the contact-fidelity suite's
+/// boxes are built in the same one.
+pub fn physics_world(cfg: &SimConfig) -> PhysicsWorld {
+    let mut world = PhysicsWorld::new();
+    world.gravity = Vector::new(0.0, 0.0, -9.81);
+    world.integration_parameters.dt = cfg.dt;
+    world.integration_parameters.num_solver_iterations = cfg.solver_iterations;
+    world
+}
+
+/// Inserts the ground: a large thin fixed box whose top face is z = 0, with the
+/// configured friction and restitution, meeting the robot's boxes and the rods.
+pub fn insert_ground(world: &mut PhysicsWorld, cfg: &SimConfig) -> ColliderHandle {
+    let ground_body = world.insert_body(RigidBodyBuilder::fixed());
+    world.insert_collider(
+        ColliderBuilder::cuboid(50.0, 50.0, 0.05)
+            .translation(Vector::new(0.0, 0.0, -0.05))
+            .friction(cfg.friction)
+            .restitution(cfg.restitution)
+            .collision_groups(InteractionGroups::new(GROUND, ROBOT | RODS, InteractionTestMode::And)),
+        Some(ground_body),
+    )
+}
+
+/// A massless collision box of the robot's kind (half extents in m): the configured
+/// friction and restitution, in the robot's collision group, meeting the groups in
+/// `filter`. Its body carries the mass, so a box collides exactly as a link does.
+pub fn solid_box(half: [f32; 3], cfg: &SimConfig, filter: Group) -> ColliderBuilder {
+    let [hx, hy, hz] = half;
+    ColliderBuilder::cuboid(hx, hy, hz)
+        .density(0.0)
+        .friction(cfg.friction)
+        .restitution(cfg.restitution)
+        .collision_groups(InteractionGroups::new(ROBOT, filter, InteractionTestMode::And))
+}
+
 fn align_x_to(axis: Vector) -> Rotation {
     Rotation::from_rotation_arc(Vector::X, axis)
 }
@@ -61,24 +99,11 @@ impl RapierEngine {
     /// Builds the world: the robot in its start pose with its soles on the ground.
     pub fn build(setup: &Setup<'_>) -> Result<Self, RobotError> {
         let (model, cfg, start, start_height) = (setup.model, setup.cfg, setup.start, setup.start_height);
-        let root = Pose::from_translation(Vector::new(0.0, 0.0, start_height));
+        let root = setup.root;
         let poses = model.forward_kinematics(root, start);
 
-        let mut world = PhysicsWorld::new();
-        world.gravity = Vector::new(0.0, 0.0, -9.81);
-        world.integration_parameters.dt = cfg.dt;
-        world.integration_parameters.num_solver_iterations = cfg.solver_iterations;
-
-        // Ground: a large thin box whose top face is z = 0.
-        let ground_body = world.insert_body(RigidBodyBuilder::fixed());
-        let ground = world.insert_collider(
-            ColliderBuilder::cuboid(50.0, 50.0, 0.05)
-                .translation(Vector::new(0.0, 0.0, -0.05))
-                .friction(cfg.friction)
-                .restitution(cfg.restitution)
-                .collision_groups(InteractionGroups::new(GROUND, ROBOT | RODS, InteractionTestMode::And)),
-            Some(ground_body),
-        );
+        let mut world = physics_world(cfg);
+        let ground = insert_ground(&mut world, cfg);
 
         let robot_filter = if cfg.self_collision { GROUND | ROBOT } else { GROUND };
         let torso_fixed = cfg.support == Support::Fixed;
@@ -91,16 +116,7 @@ impl RapierEngine {
                 .additional_mass_properties(MassProperties::new(link.com, link.mass, link.inertia));
             let h = world.insert_body(body);
             for b in &link.boxes {
-                let [hx, hy, hz] = b.size.map(|s| s / 2.0);
-                world.insert_collider(
-                    ColliderBuilder::cuboid(hx, hy, hz)
-                        .position(b.pose)
-                        .density(0.0)
-                        .friction(cfg.friction)
-                        .restitution(cfg.restitution)
-                        .collision_groups(InteractionGroups::new(ROBOT, robot_filter, InteractionTestMode::And)),
-                    Some(h),
-                );
+                world.insert_collider(solid_box(b.size.map(|s| s / 2.0), cfg, robot_filter).position(b.pose), Some(h));
             }
             links.push(h);
         }

@@ -134,7 +134,11 @@ impl TreeEngine {
             Support::Fixed => RootJoint::Fixed,
         };
         let params = WorldParams { dt: cfg.dt as f64, gravity: DVec3::new(0.0, 0.0, -9.81), restitution: cfg.restitution as f64 };
-        let world = World::new(bodies, drives, root, params, DVec3::new(0.0, 0.0, start_height as f64), DQuat::IDENTITY, q0.clone()).map_err(RobotError::Config)?;
+        let (root_pos, root_rot) = match cfg.start_pitch {
+            None => (DVec3::new(0.0, 0.0, start_height as f64), DQuat::IDENTITY),
+            Some(_) => (dvec(setup.root.translation), dquat(setup.root.rotation)),
+        };
+        let world = World::new(bodies, drives, root, params, root_pos, root_rot, q0.clone()).map_err(RobotError::Config)?;
 
         let foot = |name: &str| model.link_index(name).map(|li| body_of_link[li]).ok_or_else(|| RobotError::Config(format!("model has no link {name}")));
         let feet = [foot("r_foot")?, foot("l_foot")?];

@@ -1,0 +1,195 @@
+//! The box scenarios: a free box on the ground under the robot's contact settings
+//! (friction 1, restitution 0, the robot's step), incline, drop and tipping.
+//!
+//! The incline is a tilted gravity on the flat ground, which is all the tree engine
+//! has: in the box's frame of the plane the physics is the same, and every engine gets
+//! it the same way.
+
+use super::closed_form::{box_on_edge, incline_acceleration, pendulum_fall_time};
+use super::{Case, Sample, SuiteEngine};
+use crate::robot::SimConfig;
+use rapier3d::glamx::{DQuat, DVec3};
+use serde::Serialize;
+
+/// Gravity (m/s²), as every engine of ours has it.
+pub const G: f64 = 9.81;
+
+/// A free box and its world, as every engine builds it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct BoxRun {
+    /// Scenario name.
+    pub name: &'static str,
+    /// Half extents (m).
+    pub half: [f64; 3],
+    /// Mass (kg).
+    pub mass: f64,
+    /// Start position of the centre (m).
+    pub pos: [f64; 3],
+    /// Start orientation (x, y, z, w).
+    pub quat: [f64; 4],
+    /// Gravity (m/s²).
+    pub gravity: [f64; 3],
+    /// Coulomb friction with the ground.
+    pub friction: f64,
+    /// Restitution with the ground.
+    pub restitution: f64,
+    /// Time step (s).
+    pub dt: f64,
+    /// Simulated time (s).
+    pub seconds: f64,
+}
+
+impl BoxRun {
+    /// Height of the box's lowest corner in a sample (m; negative: penetration).
+    pub fn lowest_corner(&self, s: &Sample) -> f64 {
+        let r = s.rotation();
+        let [hx, hy, hz] = self.half;
+        let mut low = f64::INFINITY;
+        for c in 0..8 {
+            let local = DVec3::new(if c & 1 == 0 { -hx } else { hx }, if c & 2 == 0 { -hy } else { hy }, if c & 4 == 0 { -hz } else { hz });
+            low = low.min(s.pos[2] + (r * local).z);
+        }
+        low
+    }
+}
+
+/// A sole-sized box (6 × 10 × 2 cm, 0.1 kg) for the incline and the drop.
+const SOLE: [f64; 3] = [0.03, 0.05, 0.01];
+const SOLE_MASS: f64 = 0.1;
+/// A leg-like tall box (4 cm wide along the tilt, 6 cm deep, 12 cm high, 0.2 kg) for
+/// tipping: its balance tilt is atan(4/12) = 18.4°.
+const TALL: [f64; 3] = [0.02, 0.03, 0.06];
+const TALL_MASS: f64 = 0.2;
+/// Tilt on either side of the balance angle for the tipping cases (rad).
+const TIP_MARGIN: f64 = 5.0 * std::f64::consts::PI / 180.0;
+/// Further tilt at which a falling box's fall time is read (rad); it meets the ground
+/// with its side only at 90°.
+const TIP_READ: f64 = 40.0 * std::f64::consts::PI / 180.0;
+/// Incline angles either side of the friction angle (rad).
+const STICK_MARGIN: f64 = 5.0 * std::f64::consts::PI / 180.0;
+const SLIDE_MARGIN: f64 = 10.0 * std::f64::consts::PI / 180.0;
+/// Drop height of the bottom face (m).
+const DROP: f64 = 0.05;
+
+/// The box scenarios.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BoxScenario {
+    /// 5° below the friction angle: the box must not move.
+    InclineStick,
+    /// 10° above it: it slides at g(sin θ − μ cos θ).
+    InclineSlide,
+    /// Dropped from 5 cm: no bounce, resting penetration ≤ 0.5 mm.
+    Drop,
+    /// Tilted on an edge 5° inside its balance angle: it rights itself.
+    TipInside,
+    /// 5° past it: it falls, in the inverted-pendulum time.
+    TipPast,
+}
+
+impl BoxScenario {
+    /// Every box scenario.
+    pub const ALL: [BoxScenario; 5] = [BoxScenario::InclineStick, BoxScenario::InclineSlide, BoxScenario::Drop, BoxScenario::TipInside, BoxScenario::TipPast];
+
+    fn friction() -> f64 {
+        SimConfig::default().friction as f64
+    }
+
+    fn incline(self) -> f64 {
+        let angle = Self::friction().atan();
+        match self {
+            BoxScenario::InclineStick => angle - STICK_MARGIN,
+            _ => angle + SLIDE_MARGIN,
+        }
+    }
+
+    fn tip_start(self) -> f64 {
+        let (_, balance) = box_on_edge(2.0 * TALL[0], 2.0 * TALL[2], G);
+        match self {
+            BoxScenario::TipInside => balance - TIP_MARGIN,
+            _ => balance + TIP_MARGIN,
+        }
+    }
+
+    /// The box and world of this scenario.
+    pub fn run(self) -> BoxRun {
+        let sim = SimConfig::default();
+        let flat = BoxRun {
+            name: "",
+            half: SOLE,
+            mass: SOLE_MASS,
+            pos: [0.0, 0.0, SOLE[2]],
+            quat: [0.0, 0.0, 0.0, 1.0],
+            gravity: [0.0, 0.0, -G],
+            friction: sim.friction as f64,
+            restitution: sim.restitution as f64,
+            dt: sim.dt as f64,
+            seconds: 1.5,
+        };
+        match self {
+            BoxScenario::InclineStick | BoxScenario::InclineSlide => {
+                let th = self.incline();
+                let name = if self == BoxScenario::InclineStick { "incline-stick" } else { "incline-slide" };
+                BoxRun { name, gravity: [G * th.sin(), 0.0, -G * th.cos()], ..flat }
+            }
+            BoxScenario::Drop => BoxRun { name: "drop", pos: [0.0, 0.0, SOLE[2] + DROP], seconds: 2.0, ..flat },
+            BoxScenario::TipInside | BoxScenario::TipPast => {
+                let phi = self.tip_start();
+                let q = DQuat::from_rotation_y(phi);
+                // The +x bottom edge on the ground: its height below the centre is
+                // hx·sin φ + hz·cos φ.
+                let z = TALL[0] * phi.sin() + TALL[2] * phi.cos();
+                let name = if self == BoxScenario::TipInside { "tip-inside" } else { "tip-past" };
+                BoxRun { name, half: TALL, mass: TALL_MASS, pos: [0.0, 0.0, z], quat: [q.x, q.y, q.z, q.w], seconds: 2.0, ..flat }
+            }
+        }
+    }
+
+    /// Judges a trajectory of this scenario's box (its first sample the start state).
+    pub fn judge(self, traj: &[Sample], engine: SuiteEngine) -> Vec<Case> {
+        let run = self.run();
+        let (Some(first), Some(last)) = (traj.first(), traj.last()) else { return Vec::new() };
+        match self {
+            BoxScenario::InclineStick => {
+                // Along the slope is x (the gravity is tilted about y).
+                let moved = (last.pos[0] - first.pos[0]).abs() * 1e3;
+                vec![Case::judge("incline/stick-travel", engine, moved, 0.0, 1.0, "mm")]
+            }
+            BoxScenario::InclineSlide => {
+                // Velocity gained over the second half, past any start transient.
+                let mid = traj.iter().find(|s| s.t >= run.seconds / 2.0).unwrap_or(first);
+                let a = (last.vel[0] - mid.vel[0]) / (last.t - mid.t);
+                let expected = incline_acceleration(self.incline(), run.friction, G);
+                vec![Case::judge("incline/slide-accel", engine, a, expected, 0.05 * expected, "m/s2")]
+            }
+            BoxScenario::Drop => {
+                // The impact: the first sample, once falling, whose downward speed is gone.
+                let falling = traj.iter().position(|s| s.vel[2] < -0.1);
+                let stopped = falling.and_then(|k| traj[k..].iter().position(|s| s.vel[2] >= 0.0).map(|j| k + j));
+                let rebound = stopped.map_or(f64::NAN, |k| traj[k..].iter().map(|s| run.lowest_corner(s)).fold(f64::NEG_INFINITY, f64::max));
+                // Rebound: the lowest corner's highest point after the impact, above
+                // where it comes to rest.
+                let rest = run.lowest_corner(last);
+                vec![
+                    Case::judge("drop/rebound", engine, (rebound - rest) * 1e3, 0.0, 1.0, "mm"),
+                    Case::judge("drop/penetration", engine, -rest * 1e3, 0.0, 0.5, "mm"),
+                ]
+            }
+            BoxScenario::TipInside => {
+                vec![Case::judge("tip/inside-final-tilt", engine, last.tilt().to_degrees(), 0.0, 1.0, "deg")]
+            }
+            BoxScenario::TipPast => {
+                let start = self.tip_start();
+                let (omega2, balance) = box_on_edge(2.0 * TALL[0], 2.0 * TALL[2], G);
+                let expected = pendulum_fall_time(omega2, start - balance, start + TIP_READ - balance);
+                let t = fall_time(traj, start + TIP_READ);
+                vec![Case::judge("tip/past-fall-time", engine, t, expected, 0.1 * expected, "s")]
+            }
+        }
+    }
+}
+
+/// First time the tilt reaches `tilt` (rad); NaN if it never does.
+pub fn fall_time(traj: &[Sample], tilt: f64) -> f64 {
+    let t0 = traj.first().map_or(0.0, |s| s.t);
+    traj.iter().find(|s| s.tilt() >= tilt).map_or(f64::NAN, |s| s.t - t0)
+}
