@@ -29,9 +29,11 @@ def target(name, t):
     return q
 
 
-def mujoco_model(urdf_text, dt, height=0.289, floor="5 5 0.1"):
+def mujoco_model(urdf_text, dt, height=0.289, floor="5 5 0.1", locked=None):
     """Our URDF in MuJoCo with a free joint at `height`, a floor, and the AX-12A as
-    position actuators (kp 9, clamped at 1.5 N m) with joint damping and armature."""
+    position actuators (kp 9, clamped at 1.5 N m) with joint damping and armature.
+    `locked` (joint name -> angle) holds those joints at those angles by equality
+    constraints: the robot made one rigid body, for the fidelity suite's toe pivot."""
     import mujoco
 
     # MuJoCo's URDF compiler drops collision-only links' geoms unless told otherwise.
@@ -59,6 +61,10 @@ def mujoco_model(urdf_text, dt, height=0.289, floor="5 5 0.1"):
     names = [j.get("name") for j in root.iter("joint") if j.get("name") and j.tag == "joint"]
     for n in names:
         ET.SubElement(act, "position", joint=n, kp="9", forcerange="-1.5 1.5", forcelimited="true")
+    if locked:
+        eq = ET.SubElement(root, "equality")
+        for n, q in locked.items():
+            ET.SubElement(eq, "joint", joint1=n, polycoef=f"{q} 0 0 0 0")
     xml = ET.tostring(root, encoding="unicode")
     model = mujoco.MjModel.from_xml_string(xml)
     return model, mujoco.MjData(model)

@@ -1,0 +1,130 @@
+#!/usr/bin/env python3
+"""The contact-fidelity suite's scenarios in MuJoCo (cpggym-server fidelity --engines mujoco).
+
+Reads the request cpggym-server writes on stdin (the boxes, the robot's stand angles,
+start poses and push rule) and prints the trajectories as JSON; cpggym-server judges them
+with the same code as its own engines'. The robot is compare_engines.mujoco_model, the
+model the speed comparison and the arbiter use.
+"""
+import json
+import math
+import os
+import sys
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+try:
+    import mujoco
+except ImportError:
+    sys.exit("mujoco is not installed in this Python (pip install mujoco)")
+
+from compare_engines import mujoco_model
+
+
+def sample(data, t, pos, quat_wxyz, vel):
+    w, x, y, z = (float(v) for v in quat_wxyz)
+    return {"t": t, "pos": [float(v) for v in pos], "quat": [x, y, z, w], "vel": [float(v) for v in vel]}
+
+
+def free_sample(data):
+    """The free joint's state: position, orientation and world linear velocity."""
+    return sample(data, float(data.time), data.qpos[0:3], data.qpos[3:7], data.qvel[0:3])
+
+
+def run_box(b):
+    """A free box on a plane, with the box's friction on both (MuJoCo takes the larger)."""
+    mu = b["friction"]
+    hx, hy, hz = b["half"]
+    x, y, z = b["pos"]
+    qx, qy, qz, qw = b["quat"]
+    gx, gy, gz = b["gravity"]
+    xml = f"""<mujoco><option timestep="{b['dt']}" gravity="{gx} {gy} {gz}"/>
+    <worldbody><geom type="plane" size="5 5 0.1" friction="{mu} 0.005 0.0001"/>
+    <body pos="{x} {y} {z}" quat="{qw} {qx} {qy} {qz}"><freejoint/>
+    <geom type="box" size="{hx} {hy} {hz}" mass="{b['mass']}" friction="{mu} 0.005 0.0001"/></body>
+    </worldbody></mujoco>"""
+    model = mujoco.MjModel.from_xml_string(xml)
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    out = [free_sample(data)]
+    for _ in range(int(round(b["seconds"] / b["dt"]))):
+        mujoco.mj_step(model, data)
+        out.append(free_sample(data))
+    return out
+
+
+class Robot:
+    """The robot at a start pose, every joint at its stand angle, servoed or locked."""
+
+    def __init__(self, req, height, quat_xyzw, locked):
+        angles = dict(req["joints"])
+        text = open(req["urdf"]).read()
+        self.model, self.data = mujoco_model(text, req["dt"], height=height, locked=angles if locked else None)
+        m, d = self.model, self.data
+        for n, q in angles.items():
+            d.qpos[m.jnt_qposadr[m.joint(n).id]] = q
+        qx, qy, qz, qw = quat_xyzw
+        d.qpos[0:3] = [0.0, 0.0, height]
+        d.qpos[3:7] = [qw, qx, qy, qz]
+        for i in range(m.nu):
+            d.ctrl[i] = angles[m.joint(m.actuator_trnid[i][0]).name]
+        # The free joint's body is the torso.
+        self.torso = int(m.jnt_bodyid[m.joint("root").id])
+        mujoco.mj_forward(m, d)
+
+    def record(self, seconds, out):
+        out.append(free_sample(self.data))
+        for _ in range(int(round(seconds / self.model.opt.timestep))):
+            mujoco.mj_step(self.model, self.data)
+            out.append(free_sample(self.data))
+        return out
+
+
+def tilt(s):
+    x, y, _, _ = s["quat"]
+    return math.acos(max(-1.0, min(1.0, 1.0 - 2.0 * (x * x + y * y))))
+
+
+def push_falls(req, impulse):
+    """As robot::push_falls: settle, push forward for one step, watch; fell by the env's rule."""
+    p = req["push"]
+    r = Robot(req, req["stand_height"], [0, 0, 0, 1], False)
+    traj = r.record(p["settle"], [])
+    r.data.xfrc_applied[r.torso, 0] = impulse / req["dt"]
+    mujoco.mj_step(r.model, r.data)
+    r.data.xfrc_applied[r.torso, :] = 0.0
+    traj.append(free_sample(r.data))
+    r.record(p["watch"] - req["dt"], traj)
+    floor = p["fall_height_fraction"] * traj[0]["pos"][2]
+    limit = math.radians(p["fall_tilt_deg"])
+    return any(s["pos"][2] < floor or tilt(s) > limit for s in traj)
+
+
+def push_threshold(req):
+    p = req["push"]
+    if not push_falls(req, p["max"]):
+        return None
+    lo, hi = 0.0, p["max"]
+    for _ in range(p["halvings"]):
+        mid = 0.5 * (lo + hi)
+        if push_falls(req, mid):
+            hi = mid
+        else:
+            lo = mid
+    return hi
+
+
+def main():
+    req = json.load(sys.stdin)
+    out = {"version": mujoco.__version__, "boxes": {}, "toe": {}}
+    for b in req["boxes"]:
+        out["boxes"][b["name"]] = run_box(b)
+    out["standing"] = Robot(req, req["stand_height"], [0, 0, 0, 1], False).record(req["stand_seconds"], [])
+    for t in req["toe"]:
+        out["toe"][t["name"]] = Robot(req, t["height"], t["quat"], True).record(t["seconds"], [])
+    out["push_threshold"] = push_threshold(req)
+    json.dump(out, sys.stdout)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,105 @@
+//! The contact-fidelity suite's fast subset: every case of ours in both engines (a few
+//! seconds), each asserted as the physics we want to keep, or, where an engine fails a
+//! case today, asserted to be reported as failing with its value (calibration, issue 13
+//! part 2, is to fix those; the test then says to flip the assertion).
+
+use cpggym_env::fidelity::{self, Case, SuiteEngine};
+use cpggym_env::robot::Engine;
+use std::process::Command;
+
+fn cases(engine: Engine, suite: SuiteEngine) -> (Vec<Case>, f64) {
+    let out = fidelity::ours_cases(engine, suite).unwrap_or_else(|e| panic!("{suite:?}: {e}"));
+    (out.cases, out.push_threshold)
+}
+
+fn case<'a>(cases: &'a [Case], name: &str) -> &'a Case {
+    cases.iter().find(|c| c.name == name).unwrap_or_else(|| panic!("no case {name}"))
+}
+
+/// The closed-form box cases, the locked robot rocking back from inside its toe edges,
+/// and standing: passing in both engines today, and the physics to keep.
+const KEPT: [&str; 10] = [
+    "incline/stick-travel",
+    "incline/slide-accel",
+    "drop/rebound",
+    "drop/penetration",
+    "tip/inside-final-tilt",
+    "tip/past-fall-time",
+    "toe/inside-final-tilt",
+    "standing/sag",
+    "standing/tilt",
+    "toe/past-fall-time",
+];
+
+#[test]
+fn the_tree_engine_passes_every_case_of_its_own() {
+    let (cases, _) = cases(Engine::Tree, SuiteEngine::Tree);
+    for name in KEPT {
+        let c = case(&cases, name);
+        assert!(c.pass, "{c:?}");
+    }
+}
+
+#[test]
+fn rapier_passes_the_box_and_standing_cases_and_is_reported_slow_over_its_toes() {
+    let (cases, _) = cases(Engine::Rapier, SuiteEngine::Rapier);
+    for name in KEPT.iter().filter(|n| **n != "toe/past-fall-time") {
+        let c = case(&cases, name);
+        assert!(c.pass, "{c:?}");
+    }
+    // Not physics to keep: rapier's locked robot falls over its toe edges more slowly
+    // than the rigid pendulum (measured 0.46 s against 0.415 s). The suite must say so;
+    // once calibration fixes it, this becomes an assertion that it passes.
+    let toe = case(&cases, "toe/past-fall-time");
+    assert!(!toe.pass, "{toe:?}");
+    assert!(toe.value > toe.expected + toe.tolerance, "{toe:?}");
+}
+
+#[test]
+fn the_engines_push_thresholds_agree_within_a_quarter() {
+    let (_, rapier) = cases(Engine::Rapier, SuiteEngine::Rapier);
+    let (_, tree) = cases(Engine::Tree, SuiteEngine::Tree);
+    let (push, note) = fidelity::robot::judge_push(&[(SuiteEngine::Rapier, rapier), (SuiteEngine::Tree, tree)]);
+    assert!(note.is_none());
+    assert_eq!(push.len(), 2);
+    for c in &push {
+        assert!(c.pass && c.value > 0.1 && c.value < fidelity::robot::PUSH_MAX, "{c:?}");
+    }
+}
+
+#[test]
+fn a_missing_mujoco_is_a_note_and_the_other_engines_still_report() {
+    let report = fidelity::run(&[SuiteEngine::Mujoco, SuiteEngine::Tree], "/nonexistent/python");
+    assert!(report.cases.iter().all(|c| c.engine == SuiteEngine::Tree));
+    assert!(!report.cases.is_empty());
+    assert!(report.notes.iter().any(|n| n.starts_with("mujoco: not run") && n.contains("could not run /nonexistent/python")), "{:?}", report.notes);
+    // One engine has no one to agree with on the push: said, with its value.
+    assert!(report.notes.iter().any(|n| n.starts_with("push/threshold: needs two engines") && n.contains("tree")), "{:?}", report.notes);
+}
+
+#[test]
+fn the_cli_prints_the_json_cases_and_a_null_corpus() {
+    let out = Command::new(env!("CARGO_BIN_EXE_cpggym-server"))
+        .args(["fidelity", "--engines", "tree", "--json", "--python", "/nonexistent/python"])
+        .output()
+        .expect("running cpggym-server");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON on stdout");
+    assert!(v["corpus"].is_null());
+    let cases = v["cases"].as_array().expect("cases");
+    assert_eq!(cases.len(), 10);
+    for c in cases {
+        for key in ["name", "engine", "value", "expected", "tolerance", "pass"] {
+            assert!(c.get(key).is_some(), "{key} missing in {c}");
+        }
+        assert_eq!(c["engine"], "tree");
+    }
+}
+
+#[test]
+fn an_unknown_engine_is_refused_naming_the_engines() {
+    let out = Command::new(env!("CARGO_BIN_EXE_cpggym-server")).args(["fidelity", "--engines", "tree,bullet"]).output().expect("running cpggym-server");
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("bullet") && err.contains("rapier") && err.contains("mujoco"), "{err}");
+}
