@@ -43,14 +43,14 @@ impl BoxRun {
     /// Height of the box's lowest corner in a sample (m; negative: penetration).
     pub fn lowest_corner(&self, s: &Sample) -> f64 {
         let r = s.rotation();
-        let [hx, hy, hz] = self.half;
-        let mut low = f64::INFINITY;
-        for c in 0..8 {
-            let local = DVec3::new(if c & 1 == 0 { -hx } else { hx }, if c & 2 == 0 { -hy } else { hy }, if c & 4 == 0 { -hz } else { hz });
-            low = low.min(s.pos[2] + (r * local).z);
-        }
-        low
+        box_corners(self.half).map(|c| s.pos[2] + (r * c).z).fold(f64::INFINITY, f64::min)
     }
+}
+
+/// The eight corners of a centred box with these half extents, in its own frame.
+pub fn box_corners(half: [f64; 3]) -> impl Iterator<Item = DVec3> {
+    let [hx, hy, hz] = half;
+    (0..8).map(move |c| DVec3::new(if c & 1 == 0 { -hx } else { hx }, if c & 2 == 0 { -hy } else { hy }, if c & 4 == 0 { -hz } else { hz }))
 }
 
 /// A sole-sized box (6 × 10 × 2 cm, 0.1 kg) for the incline and the drop.

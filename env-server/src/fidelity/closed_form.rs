@@ -50,17 +50,17 @@ mod tests {
     #[test]
     fn small_tilts_give_the_linear_pendulum_time() {
         let omega2: f64 = 40.0;
-        let (t0, t1) = (1e-4, 1e-2);
+        let (t0, t1): (f64, f64) = (1e-4, 1e-2);
         let linear = (t1 / t0).acosh() / omega2.sqrt();
         let t = pendulum_fall_time(omega2, t0, t1);
         assert!((t / linear - 1.0).abs() < 1e-3, "{t} against {linear}");
     }
 
     #[test]
-    fn large_tilts_fall_faster_than_the_linear_pendulum_says() {
-        // sin θ > θ is false: sin θ < θ, so the true torque is smaller and the fall slower.
+    fn large_tilts_fall_more_slowly_than_the_linear_pendulum_says() {
+        // sin θ < θ: the true torque is smaller than the linearised one.
         let omega2: f64 = 40.0;
-        let (t0, t1) = (0.1, 1.2);
+        let (t0, t1): (f64, f64) = (0.1, 1.2);
         let linear = (t1 / t0).acosh() / omega2.sqrt();
         assert!(pendulum_fall_time(omega2, t0, t1) > linear);
     }

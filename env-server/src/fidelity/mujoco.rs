@@ -122,8 +122,8 @@ pub fn run(python: &str) -> Result<Answer, FidelityError> {
             watch: robot::PUSH_WATCH,
             max: robot::PUSH_MAX,
             halvings: robot::PUSH_HALVINGS,
-            fall_height_fraction: env.fall_height_fraction as f64,
-            fall_tilt_deg: env.fall_tilt_deg as f64,
+            fall_height_fraction: env.fall_height_fraction,
+            fall_tilt_deg: env.fall_tilt_deg,
         },
     };
     let script = script();

@@ -3,7 +3,7 @@
 //! ([`rapier::physics_world`], [`rapier::insert_ground`], [`rapier::solid_box`]); in the
 //! tree a one-body [`World`] whose contact points are the box's corners, as a link's are.
 
-use super::boxes::BoxRun;
+use super::boxes::{box_corners, BoxRun};
 use super::{FidelityError, Sample};
 use crate::robot::engine::rapier;
 use crate::robot::engine::tree::{Body, ContactPoint, RootJoint, World, WorldParams};
@@ -54,14 +54,7 @@ pub fn simulate(engine: Engine, run: &BoxRun) -> Result<Vec<Sample>, FidelityErr
             }
         }
         Engine::Tree => {
-            let [hx, hy, hz] = run.half;
-            let points = (0..8)
-                .map(|c| ContactPoint {
-                    local: DVec3::new(if c & 1 == 0 { -hx } else { hx }, if c & 2 == 0 { -hy } else { hy }, if c & 4 == 0 { -hz } else { hz }),
-                    radius: 0.0,
-                    friction: run.friction,
-                })
-                .collect();
+            let points = box_corners(run.half).map(|local| ContactPoint { local, radius: 0.0, friction: run.friction }).collect();
             let body = Body { parent: None, origin: (DVec3::ZERO, DQuat::IDENTITY), dof: None, axis: DVec3::X, mass: run.mass, com: DVec3::ZERO, inertia: box_inertia(run.half, run.mass), points };
             let params = WorldParams { dt: run.dt, gravity: DVec3::from_array(run.gravity), restitution: run.restitution };
             let [x, y, z, w] = run.quat;

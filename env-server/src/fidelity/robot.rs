@@ -236,8 +236,8 @@ pub fn judge_standing(traj: &[Sample], engine: SuiteEngine) -> Vec<Case> {
 pub fn fell(traj: &[Sample]) -> bool {
     let env = EnvConfig::default();
     let Some(first) = traj.first() else { return false };
-    let floor = env.fall_height_fraction as f64 * first.pos[2];
-    let tilt = (env.fall_tilt_deg as f64).to_radians();
+    let floor = env.fall_height_fraction * first.pos[2];
+    let tilt = env.fall_tilt_deg.to_radians();
     traj.iter().any(|s| s.pos[2] < floor || s.tilt() > tilt)
 }
 
