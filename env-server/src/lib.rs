@@ -13,3 +13,4 @@ pub mod protocol;
 pub use env::{Env, EnvConfig, EnvError, Mode, StepResult};
 pub use error::ConfigError;
 pub mod server;
+pub mod fidelity;
