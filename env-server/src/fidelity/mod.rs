@@ -122,7 +122,7 @@ pub enum FidelityError {
     Robot(#[from] RobotError),
     /// A tree world would not build.
     #[error("tree world: {0}")]
-    Tree(String),
+    Tree(crate::ConfigError),
     /// A box's state stopped being finite.
     #[error("{scenario}: the physics blew up in {engine}")]
     BlowUp {
