@@ -3,7 +3,6 @@
 mod cli;
 
 use clap::{Parser, Subcommand};
-use cpggym_env::robot::RobotKind;
 
 #[derive(Parser)]
 #[command(name = "cpggym-server", version, about = "Bioloid CPG environment: server, CPG traces and simulation benchmarks")]
@@ -73,20 +72,10 @@ struct ServeArgs {
     /// docs/protocol.md). Unix only; the embedded Python client uses it.
     #[arg(long, value_name = "READ,WRITE", value_parser = parse_fd_pair)]
     owner_pipe: Option<(i32, i32)>,
-    /// Backend: `sim` (rapier3d, the default) or `dynamixel` (the real robot; one
-    /// client at a time).
-    #[arg(long, value_enum, default_value_t = RobotKind::Sim, hide_possible_values = true)]
-    robot: RobotKind,
-    /// Serial port of the Dynamixel bus (with --robot dynamixel).
-    #[arg(long)]
-    port: Option<String>,
-    /// Baud rate of the bus.
-    #[arg(long, default_value_t = 1_000_000)]
-    baud: u32,
-    /// Hardware settings (TOML: control_hz, max_speed, torque_limit, soft_start_s,
-    /// [bus] timeout_ms/retries).
-    #[arg(long)]
-    dxl_config: Option<std::path::PathBuf>,
+    /// The robot: the simulation, or the real one on a Dynamixel bus (one client at a
+    /// time).
+    #[command(flatten)]
+    robot: cpggym_env::dynamixel::RobotFlags,
 }
 
 fn parse_fd_pair(s: &str) -> Result<(i32, i32), String> {
@@ -115,22 +104,12 @@ fn serve(a: ServeArgs) -> anyhow::Result<()> {
     if let Some(w) = a.workers {
         cfg.workers = w.max(1);
     }
-    match a.robot {
-        RobotKind::Sim => anyhow::ensure!(a.port.is_none(), "--port needs --robot dynamixel"),
-        RobotKind::Dynamixel => {
-            let mut dxl = match &a.dxl_config {
-                Some(p) => cpggym_env::dynamixel::DxlConfig::from_file(p).map_err(anyhow::Error::msg)?,
-                None => cpggym_env::dynamixel::DxlConfig::default(),
-            };
-            dxl.port = a.port.clone().context("--robot dynamixel needs --port (e.g. /dev/ttyUSB0)")?;
-            dxl.bus.baud = a.baud;
-            dxl.validate().map_err(anyhow::Error::msg)?;
-            // Check the bus now, so a wrong port fails at start, not at the first make.
-            let mut bus = cpggym_env::dynamixel::Bus::open(&dxl.port, dxl.bus.clone())?;
-            let found = cpggym_env::dynamixel::scan(&mut bus, 1..=18)?;
-            eprintln!("cpggym-server: {} of 18 servos answer on {}", found.len(), dxl.port);
-            cfg.robot = Some(dxl);
-        }
+    if let Some(dxl) = a.robot.dxl()? {
+        // Check the bus now, so a wrong port fails at start, not at the first make.
+        let mut bus = cpggym_env::dynamixel::Bus::open(&dxl.port, dxl.bus.clone())?;
+        let found = cpggym_env::dynamixel::scan(&mut bus, 1..=18)?;
+        eprintln!("cpggym-server: {} of 18 servos answer on {}", found.len(), dxl.port);
+        cfg.robot = Some(dxl);
     }
     // Ctrl-C stops serving and drops every env: a real robot's torque goes off.
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));

@@ -110,3 +110,17 @@ fn an_owner_pipe_that_is_not_open_or_malformed_is_a_clear_error() {
         assert!(err.contains("--owner-pipe") && (err.contains("READ,WRITE") || err.contains("descriptor number")), "{bad}: {err}");
     }
 }
+
+#[test]
+fn robot_flags_that_do_not_fit_together_are_refused_before_anything_is_opened() {
+    for (args, message) in [
+        (&["serve", "--bind", "ipc:///tmp/cpggym-never-bound", "--port", "/dev/null"][..], "--port and --dxl-config need --robot dynamixel"),
+        (&["serve", "--bind", "ipc:///tmp/cpggym-never-bound", "--robot", "dynamixel"][..], "--robot dynamixel needs --port"),
+        (&["serve", "--robot", "hexapod"][..], "[possible values: sim, dynamixel]"),
+    ] {
+        let o = server().args(args).output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "{args:?} was accepted");
+        assert!(err.contains(message), "{args:?}: {err}");
+    }
+}

@@ -2,7 +2,7 @@
 
 use anyhow::{bail, Context, Result};
 use cpggym_agents::replay::{self, Ending, Record};
-use cpggym_env::dynamixel::DxlConfig;
+use cpggym_env::dynamixel::{DxlConfig, RobotFlags};
 use cpggym_env::robot::{Engine, RobotKind};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -18,18 +18,9 @@ pub struct ReplayArgs {
     /// on the robot.
     #[arg(long)]
     csv: Option<PathBuf>,
-    /// `sim` (default) or `dynamixel`.
-    #[arg(long, value_enum, default_value_t = RobotKind::Sim, hide_possible_values = true)]
-    robot: RobotKind,
-    /// Serial port of the Dynamixel bus.
-    #[arg(long)]
-    port: Option<String>,
-    /// Baud rate.
-    #[arg(long, default_value_t = 1_000_000)]
-    baud: u32,
-    /// Hardware settings (TOML: control_hz, max_speed, torque_limit, soft_start_s, [bus]).
-    #[arg(long)]
-    dxl_config: Option<PathBuf>,
+    /// The robot to replay on: the simulation, or the real one.
+    #[command(flatten)]
+    robot: RobotFlags,
     /// Seconds to play (default: the genome's episode length).
     #[arg(long)]
     seconds: Option<f64>,
@@ -41,21 +32,17 @@ pub struct ReplayArgs {
 
 /// Checks that the flags fit the robot, then replays.
 pub fn run(a: ReplayArgs) -> Result<()> {
-    match a.robot {
-        RobotKind::Sim => {
-            if a.port.is_some() || a.dxl_config.is_some() {
-                bail!("--port and --dxl-config need --robot dynamixel");
-            }
+    if a.robot.robot == RobotKind::Dynamixel && a.engine.is_some() {
+        bail!("--engine applies to the simulation, not --robot dynamixel");
+    }
+    match a.robot.dxl()? {
+        None => {
             if a.seconds.is_some() {
                 bail!("--seconds applies to --robot dynamixel; the simulation replays the genome's episode");
             }
             simulation(&a.best, a.csv.as_deref(), a.engine)
         }
-        RobotKind::Dynamixel if a.engine.is_some() => bail!("--engine applies to the simulation, not --robot dynamixel"),
-        RobotKind::Dynamixel => {
-            let port = a.port.as_deref().context("--robot dynamixel needs --port (e.g. /dev/ttyUSB0)")?;
-            robot(&a.best, a.csv.as_deref(), port, a.baud, a.dxl_config.as_deref(), a.seconds)
-        }
+        Some(dxl) => robot(&a.best, a.csv.as_deref(), dxl, a.seconds),
     }
 }
 
@@ -83,14 +70,9 @@ fn simulation(best: &Path, csv: Option<&Path>, engine: Option<Engine>) -> Result
 
 /// Plays a genome on the real robot at the CPG rate, logging commanded and measured
 /// joint angles, and switches torque off at the end, on error and on Ctrl-C.
-fn robot(best: &Path, csv: Option<&Path>, port: &str, baud: u32, dxl_config: Option<&Path>, seconds: Option<f64>) -> Result<()> {
+fn robot(best: &Path, csv: Option<&Path>, dxl: DxlConfig, seconds: Option<f64>) -> Result<()> {
     let (_, cfg) = replay::load(best)?;
-    let mut dxl = match dxl_config {
-        Some(p) => DxlConfig::from_file(p).map_err(anyhow::Error::msg)?,
-        None => DxlConfig::default(),
-    };
-    dxl.port = port.to_string();
-    dxl.bus.baud = baud;
+    let port = dxl.port.clone();
     let (mut env, warnings) = replay::hardware(cfg, dxl, seconds)?;
     for w in &warnings {
         eprintln!("warning: {w}");

@@ -1,15 +1,18 @@
 //! The real robot: Dynamixel Protocol 1.0 ([`protocol`], no I/O), the AX-12A control
 //! table ([`control_table`]), a half-duplex serial [`bus`], the hardware [`robot`]
-//! backend, and a virtual servo [`chain`] on a pseudo-terminal for tests and trials.
+//! backend, a virtual servo [`chain`] on a pseudo-terminal for tests and trials, and the
+//! command-line [`flags`] that choose it.
 
 pub mod bus;
 pub mod chain;
 pub mod control_table;
+pub mod flags;
 pub mod protocol;
 pub mod robot;
 
 pub use bus::{Bus, BusConfig, BusError};
 pub use chain::{Faults, PtyChain, VirtualChain};
+pub use flags::RobotFlags;
 pub use robot::{DxlConfig, DxlRobot};
 
 /// One servo found by [`scan`].
