@@ -97,13 +97,13 @@ impl Default for PreConfig {
 impl PreConfig {
     /// The environment config whose network is fitted.
     pub fn env_config(&self) -> Result<EnvConfig> {
-        let base = EnvConfig::preset(&self.preset).map_err(anyhow::Error::msg)?;
+        let base = EnvConfig::preset(&self.preset)?;
         base.with_overrides(&self.env).map_err(|e| anyhow::anyhow!("env: {e}"))
     }
 
     /// Checks every section.
     pub fn validate(&self) -> Result<()> {
-        self.ga.validate().map_err(anyhow::Error::msg)?;
+        self.ga.validate()?;
         let env = self.env_config()?;
         if self.strategy == Strategy::Independent && env.genome != GenomeKind::Full {
             bail!("the independent strategy fits each oscillator's own parameters: set env genome = \"full\"");
@@ -465,7 +465,7 @@ pub fn run(cfg: &PreConfig, reference: &Reference) -> Result<PreResult> {
 /// bout's first `seconds` (the CPG output scaled by the closed-form gain and offset).
 pub fn plot_fit(path: &std::path::Path, fitter: &Fitter, genome: &[f64], fit: &Fit, seconds: f64) -> Result<()> {
     use plotters::prelude::*;
-    let params = fitter.layout().decode(genome).map_err(anyhow::Error::msg)?;
+    let params = fitter.layout().decode(genome)?;
     let y = fitter.outputs(&params).context("the fitted network diverges")?;
     let r = fitter.reference();
     let bout = &r.bouts[0];

@@ -45,7 +45,7 @@ impl RunConfig {
 
     /// The environment config this run evaluates on (gait mode).
     pub fn env_config(&self) -> Result<EnvConfig> {
-        let base = EnvConfig::preset(&self.preset).map_err(anyhow::Error::msg)?;
+        let base = EnvConfig::preset(&self.preset)?;
         let mut cfg = base.with_overrides(&self.env).map_err(|e| anyhow::anyhow!("env: {e}"))?;
         cfg.mode = Mode::Gait;
         Ok(cfg)
@@ -53,7 +53,7 @@ impl RunConfig {
 
     /// Checks the GA and env sections.
     pub fn validate(&self) -> Result<()> {
-        self.ga.validate().map_err(anyhow::Error::msg)?;
+        self.ga.validate()?;
         self.env_config()?;
         Ok(())
     }

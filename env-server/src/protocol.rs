@@ -166,6 +166,7 @@ impl<'de, T: DeserializeOwned> Deserialize<'de> for Field<T> {
         if v.is_nil() {
             return Ok(Field::Nil);
         }
+
         Ok(match T::deserialize(v.as_ref()) {
             Ok(t) => Field::Given(t),
             Err(_) => Field::Wrong(v),
@@ -590,8 +591,11 @@ pub struct ResetReply {
 }
 
 /// A step's `info` as a client reads it. The server sends the env's own `Info`, whose
-/// names are static; a test checks that both encode alike.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+/// names are static; a test checks that both encode alike. A field the server leaves
+/// out reads as its default: a client that needs only `time` (the GA) keeps working
+/// with a server whose info has grown or shrunk within one protocol version.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default)]
 pub struct StepInfo {
     /// Simulated time since reset (s).
     pub time: f64,

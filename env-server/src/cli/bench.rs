@@ -288,7 +288,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
     }
     let parallel = ParallelReport { threads, envs, aggregate_sim_per_wall: sim_total / t0.elapsed().as_secs_f64() };
 
-    let mut net = Network::new(CpgParams::uncoupled(18, 0.25)).map_err(anyhow::Error::msg)?;
+    let mut net = Network::new(CpgParams::uncoupled(18, 0.25))?;
     let steps = 200_000;
     let t0 = Instant::now();
     for _ in 0..steps {

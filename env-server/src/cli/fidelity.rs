@@ -22,8 +22,10 @@ pub struct FidelityArgs {
 /// stderr, so the JSON stays clean.
 pub fn run(a: FidelityArgs) -> Result<()> {
     let python = a.python.or_else(|| std::env::var("CPGGYM_PYTHON").ok()).unwrap_or_else(|| "python3".into());
+    // Each engine once, in the order asked: a repeat would count twice in the push judge.
     let mut engines = a.engines;
-    engines.dedup();
+    let mut seen = Vec::new();
+    engines.retain(|e| if seen.contains(e) { false } else { seen.push(*e); true });
     let report = fidelity::run(&engines, &python);
     for note in &report.notes {
         eprintln!("fidelity: {note}");

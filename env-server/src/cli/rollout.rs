@@ -42,9 +42,9 @@ fn digest(h: &mut u64, xs: impl IntoIterator<Item = u64>) {
 
 /// Runs the command.
 pub fn run(a: RolloutArgs) -> Result<()> {
-    let cfg = EnvConfig::preset(&a.preset).map_err(anyhow::Error::msg)?;
-    let overrides = cpggym_env::env::config::parse_overrides(&a.set).map_err(anyhow::Error::msg)?;
-    let cfg = cfg.with_overrides(&overrides).map_err(anyhow::Error::msg)?;
+    let cfg = EnvConfig::preset(&a.preset)?;
+    let overrides = cpggym_env::env::config::parse_overrides(&a.set)?;
+    let cfg = cfg.with_overrides(&overrides)?;
     let mut env = Env::new(cfg)?;
     let mut rng = ChaCha8Rng::seed_from_u64(a.seed);
     let mut h = 0xcbf2_9ce4_8422_2325u64;

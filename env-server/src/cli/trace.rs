@@ -88,7 +88,7 @@ pub fn run(a: TraceArgs) -> Result<()> {
         let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
         params.coupling = read_matrix(&text, n).with_context(|| format!("coupling matrix {}", path.display()))?;
     }
-    let mut net = Network::new(params).map_err(anyhow::Error::msg)?;
+    let mut net = Network::new(params)?;
     let mut out: Box<dyn Write> = match &a.out {
         Some(p) => Box::new(std::io::BufWriter::new(std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?)),
         None => Box::new(std::io::BufWriter::new(std::io::stdout().lock())),

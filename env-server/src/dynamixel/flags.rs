@@ -33,7 +33,7 @@ impl RobotFlags {
         match self.robot {
             RobotKind::Sim => {
                 if self.port.is_some() || self.dxl_config.is_some() {
-                    return Err(ConfigError::new("--robot", "--port and --dxl-config need --robot dynamixel"));
+                    return Err(ConfigError::document("--port and --dxl-config need --robot dynamixel"));
                 }
                 Ok(None)
             }
@@ -42,7 +42,7 @@ impl RobotFlags {
                     Some(p) => DxlConfig::from_file(p)?,
                     None => DxlConfig::default(),
                 };
-                dxl.port = self.port.clone().ok_or_else(|| ConfigError::new("--port", "--robot dynamixel needs --port (e.g. /dev/ttyUSB0)"))?;
+                dxl.port = self.port.clone().ok_or_else(|| ConfigError::document("--robot dynamixel needs --port (e.g. /dev/ttyUSB0)"))?;
                 dxl.bus.baud = self.baud;
                 dxl.validate()?;
                 Ok(Some(dxl))

@@ -138,11 +138,17 @@ pub fn run(python: &str) -> Result<Answer, FidelityError> {
         .stderr(Stdio::piped())
         .spawn()
         .map_err(|e| FidelityError::Mujoco(format!("could not run {python}: {e} (set $CPGGYM_PYTHON or --python)")))?;
-    if let Some(mut stdin) = child.stdin.take() {
-        stdin.write_all(&input).map_err(|e| FidelityError::Mujoco(format!("writing to {python}: {e}")))?;
-    }
+    // A script that stops at once (no mujoco) may close its stdin before the request is
+    // written: its own message on stderr says why, so the write error only counts if
+    // the script then exits well.
+    let written = match child.stdin.take() {
+        Some(mut stdin) => stdin.write_all(&input),
+        None => Ok(()),
+    };
     let out = child.wait_with_output().map_err(|e| FidelityError::Mujoco(format!("waiting for {python}: {e}")))?;
-    if !out.status.success() {
+    if out.status.success() {
+        written.map_err(|e| FidelityError::Mujoco(format!("writing to {python}: {e}")))?;
+    } else {
         let err = String::from_utf8_lossy(&out.stderr);
         // The script's own message for a missing module is its last line.
         let last = err.trim().lines().last().unwrap_or("no message");
