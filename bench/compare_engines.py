@@ -1,18 +1,27 @@
 #!/usr/bin/env python3
 """Runs cpggym's own Bioloid URDF in MuJoCo and PyBullet, where installed, and prints
-simulated seconds per wall second as JSON. `cpggym-server sim-bench` calls it and puts
-rapier's figure beside it.
+simulated seconds per wall second as JSON. `cpggym-server sim-bench` calls it once per
+round, between its own engines' runs, and puts their figures beside these.
 
 The model is the same URDF: MuJoCo's URDF compiler (plus a free joint, a floor and
 position actuators: kp 9 N m/rad, torque limit 1.5 N m, joint armature 0.01 kg m^2, as
 cpggym's AX-12A model), and PyBullet's URDF loader with position-controlled motors at
-1.5 N m. The motion is the rapier `sine` scenario's: the stand pose plus a 1 Hz sinusoid of
-0.1 rad on every joint, free-standing, one core, no rendering.
+1.5 N m. The motion is sim-bench's `sine` scenario: the stand pose plus a 1 Hz sinusoid of
+0.1 rad on every joint, free-standing, one core, no rendering, at the step `--dt` (sim-bench
+passes its own). Robot links do not collide with each other in any engine, as in ours
+(`sim.self_collision = false`); they collide with the floor.
+
+Each anchor is timed separately so that the cost of driving an engine from Python is
+visible rather than charged to the engine:
+- `mujoco_loop`: the 18 controls set one by one in a Python loop every step (how this
+  script used to time MuJoCo; Python overhead dominates);
+- `mujoco_vector`: the controls precomputed, set as one vector per step, `mj_step`;
+- `mujoco_rollout`: the whole control sequence handed to `mujoco.rollout`, all in C;
+- `pybullet_array`: precomputed targets through `setJointMotorControlArray`.
 """
 import argparse
 import json
 import math
-import re
 import sys
 import time
 import xml.etree.ElementTree as ET
@@ -29,11 +38,14 @@ def target(name, t):
     return q
 
 
-def mujoco_model(urdf_text, dt, height=0.289, floor="5 5 0.1", locked=None):
+def mujoco_model(urdf_text, dt, height=0.289, floor="5 5 0.1", locked=None, self_contacts=True):
     """Our URDF in MuJoCo with a free joint at `height`, a floor, and the AX-12A as
     position actuators (kp 9, clamped at 1.5 N m) with joint damping and armature.
     `locked` (joint name -> angle) holds those joints at those angles by equality
-    constraints: the robot made one rigid body, for the fidelity suite's toe pivot."""
+    constraints: the robot made one rigid body, for the fidelity suite's toe pivot.
+    `self_contacts=False` keeps robot geoms from colliding with each other (they still
+    touch the floor), as cpggym's engines do by default; the fidelity and arbiter
+    scripts keep MuJoCo's default."""
     import mujoco
 
     # MuJoCo's URDF compiler drops collision-only links' geoms unless told otherwise.
@@ -48,6 +60,12 @@ def mujoco_model(urdf_text, dt, height=0.289, floor="5 5 0.1", locked=None):
     torso = wb.find("body")
     torso.set("pos", f"0 0 {height}")
     torso.insert(0, ET.Element("freejoint", name="root"))
+    if not self_contacts:
+        # A pair collides if either geom's contype meets the other's conaffinity: robot
+        # geoms (contype 1, conaffinity 0) meet the floor (1, 1) but not each other.
+        for g in wb.iter("geom"):
+            g.set("contype", "1")
+            g.set("conaffinity", "0")
     ET.SubElement(wb, "geom", name="floor", type="plane", size=floor, friction="1 0.005 0.0001")
     opt = root.find("option")
     if opt is None:
@@ -70,60 +88,150 @@ def mujoco_model(urdf_text, dt, height=0.289, floor="5 5 0.1", locked=None):
     return model, mujoco.MjData(model)
 
 
-def run_mujoco(urdf_text, seconds, dt):
+
+
+def mujoco_stand(urdf_text, dt):
+    """The benchmark's MuJoCo model in its stand pose, robot-robot contacts off, with
+    the actuated joints' names in actuator order."""
     import mujoco
 
-    model, data = mujoco_model(urdf_text, dt)
-    jn = [model.joint(model.actuator_trnid[i][0]).name for i in range(model.nu)]
-    for i, n in enumerate(jn):
+    model, data = mujoco_model(urdf_text, dt, self_contacts=False)
+    names = [model.joint(model.actuator_trnid[i][0]).name for i in range(model.nu)]
+    for n in names:
         data.qpos[model.jnt_qposadr[model.joint(n).id]] = stand_angle(n)
+    mujoco.mj_forward(model, data)
+    return model, data, names
+
+
+def control_table(names, steps, dt):
+    """Every step's targets, computed before the clock starts (steps x joints)."""
+    import numpy as np
+
+    t = np.arange(steps) * dt
+    wave = 0.1 * np.sin(2 * math.pi * 1.0 * t)
+    return np.array([stand_angle(n) for n in names])[None, :] + wave[:, None]
+
+
+def mujoco_figure(model, torso_z, seconds, wall, dt):
+    import mujoco
+
+    return {"dt": dt, "nu": model.nu, "nv": model.nv, "sim_per_wall": seconds / wall,
+            "torso_height_end": float(torso_z), "version": mujoco.__version__}
+
+
+def run_mujoco_loop(urdf_text, seconds, dt):
+    """The old, unfair timing: targets computed and set joint by joint in Python."""
+    import mujoco
+
+    model, data, names = mujoco_stand(urdf_text, dt)
     steps = int(round(seconds / dt))
     t0 = time.perf_counter()
     for k in range(steps):
         t = k * dt
-        for i, n in enumerate(jn):
+        for i, n in enumerate(names):
             data.ctrl[i] = target(n, t)
         mujoco.mj_step(model, data)
     wall = time.perf_counter() - t0
-    return {"dt": dt, "nu": model.nu, "nv": model.nv, "sim_per_wall": seconds / wall,
-            "torso_height_end": float(data.qpos[2]), "version": mujoco.__version__}
+    return mujoco_figure(model, data.qpos[2], seconds, wall, dt)
 
 
-def run_pybullet(urdf_path, seconds, dt):
+def run_mujoco_vector(urdf_text, seconds, dt):
+    """One vector assignment and one `mj_step` per step: what is left of Python is a
+    loop iteration and two calls."""
+    import mujoco
+
+    model, data, names = mujoco_stand(urdf_text, dt)
+    steps = int(round(seconds / dt))
+    ctrl = control_table(names, steps, dt)
+    t0 = time.perf_counter()
+    for k in range(steps):
+        data.ctrl[:] = ctrl[k]
+        mujoco.mj_step(model, data)
+    wall = time.perf_counter() - t0
+    return mujoco_figure(model, data.qpos[2], seconds, wall, dt)
+
+
+def run_mujoco_rollout(urdf_text, seconds, dt):
+    """The whole open-loop control sequence stepped in C by `mujoco.rollout` (MuJoCo
+    3.2 and later), one rollout on one thread."""
+    import mujoco
+    import numpy as np
+    from mujoco import rollout
+
+    model, data, names = mujoco_stand(urdf_text, dt)
+    steps = int(round(seconds / dt))
+    ctrl = control_table(names, steps, dt)[None, :, :]
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    state0 = np.empty(mujoco.mj_stateSize(model, spec))
+    mujoco.mj_getState(model, data, state0, spec)
+    out = np.empty((1, steps, state0.size))
+    t0 = time.perf_counter()
+    rollout.rollout(model, data, state0[None, :], ctrl, state=out)
+    wall = time.perf_counter() - t0
+    # The full-physics state is time, then qpos: the torso's z is qpos[2].
+    return mujoco_figure(model, out[0, -1, 3], seconds, wall, dt)
+
+
+def run_pybullet_array(urdf_path, seconds, dt):
+    """PyBullet with one array call for the 18 targets per step. loadURDF without
+    URDF_USE_SELF_COLLISION: robot links do not collide with each other."""
     import pybullet as p
 
     cid = p.connect(p.DIRECT)
-    p.setGravity(0, 0, -9.81)
-    p.setTimeStep(dt)
-    plane = p.createCollisionShape(p.GEOM_PLANE)
-    p.createMultiBody(0, plane)
-    robot = p.loadURDF(urdf_path, [0, 0, 0.289])
-    joints = [(i, p.getJointInfo(robot, i)[1].decode()) for i in range(p.getNumJoints(robot))]
-    for i, n in joints:
-        p.resetJointState(robot, i, stand_angle(n))
-    steps = int(round(seconds / dt))
-    idx = [i for i, _ in joints]
-    t0 = time.perf_counter()
-    for k in range(steps):
-        t = k * dt
-        p.setJointMotorControlArray(robot, idx, p.POSITION_CONTROL, targetPositions=[target(n, t) for _, n in joints],
-                                    forces=[1.5] * len(idx))
-        p.stepSimulation()
-    wall = time.perf_counter() - t0
-    p.disconnect(cid)
-    return {"dt": dt, "sim_per_wall": seconds / wall}
+    try:
+        p.setGravity(0, 0, -9.81, physicsClientId=cid)
+        p.setTimeStep(dt, physicsClientId=cid)
+        plane = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=cid)
+        p.createMultiBody(0, plane, physicsClientId=cid)
+        robot = p.loadURDF(urdf_path, [0, 0, 0.289], physicsClientId=cid)
+        joints = []
+        for i in range(p.getNumJoints(robot, physicsClientId=cid)):
+            info = p.getJointInfo(robot, i, physicsClientId=cid)
+            if info[2] == p.JOINT_REVOLUTE:
+                joints.append((i, info[1].decode()))
+        for i, n in joints:
+            p.resetJointState(robot, i, stand_angle(n), physicsClientId=cid)
+        steps = int(round(seconds / dt))
+        idx = [i for i, _ in joints]
+        table = control_table([n for _, n in joints], steps, dt).tolist()
+        forces = [1.5] * len(idx)
+        t0 = time.perf_counter()
+        for k in range(steps):
+            p.setJointMotorControlArray(robot, idx, p.POSITION_CONTROL, targetPositions=table[k], forces=forces,
+                                        physicsClientId=cid)
+            p.stepSimulation(physicsClientId=cid)
+        wall = time.perf_counter() - t0
+        z = p.getBasePositionAndOrientation(robot, physicsClientId=cid)[0][2]
+        return {"dt": dt, "nu": len(idx), "sim_per_wall": seconds / wall, "torso_height_end": float(z),
+                "version": p.getAPIVersion()}
+    finally:
+        p.disconnect(cid)
+
+
+ANCHORS = {
+    "mujoco_loop": (run_mujoco_loop, "text"),
+    "mujoco_vector": (run_mujoco_vector, "text"),
+    "mujoco_rollout": (run_mujoco_rollout, "text"),
+    "pybullet_array": (run_pybullet_array, "path"),
+}
 
 
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--urdf", required=True)
     ap.add_argument("--seconds", type=float, default=10.0)
+    ap.add_argument("--dt", type=float, default=1 / 200, help="physics step (s); sim-bench passes its own")
+    ap.add_argument("--anchors", default=",".join(ANCHORS), help="comma-separated subset of " + ", ".join(ANCHORS))
     a = ap.parse_args()
-    text = open(a.urdf).read()
-    out = {"engines": {}, "missing": []}
-    for name, fn, arg in (("mujoco_1/240", run_mujoco, text), ("pybullet_1/240", run_pybullet, a.urdf)):
+    with open(a.urdf) as f:
+        text = f.read()
+    out = {"scenario": "sine-18dof-free", "dt": a.dt, "seconds": a.seconds, "engines": {}, "missing": []}
+    for name in a.anchors.split(","):
+        if name not in ANCHORS:
+            ap.error(f"unknown anchor {name!r} (known: {', '.join(ANCHORS)})")
+        fn, arg = ANCHORS[name]
         try:
-            out["engines"][name] = fn(arg, a.seconds, 1 / 240)
+            out["engines"][name] = fn(text if arg == "text" else a.urdf, a.seconds, a.dt)
         except ImportError as e:
             out["missing"].append(f"{name}: {e}")
     json.dump(out, sys.stdout, indent=1)

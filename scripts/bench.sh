@@ -13,8 +13,8 @@ OUT="${BENCH_OUT:-runs/bench}"
 rm -rf "$OUT" && mkdir -p "$OUT"
 
 echo "== machine"; nproc; grep -m1 'model name' /proc/cpuinfo; free -g | head -2
-echo "== sim-bench (rapier, MuJoCo and PyBullet on our URDF)"
-CPGGYM_PYTHON="$PY" "$BIN/cpggym-server" sim-bench --sweep --seconds 10
+echo "== sim-bench (rapier and the tree, with MuJoCo and PyBullet on our URDF in 3 interleaved rounds)"
+CPGGYM_PYTHON="$PY" "$BIN/cpggym-server" sim-bench --sweep --seconds 10 --rounds 3
 echo "== client benchmark"
 "$PY" -m cpggym.bench --steps 2700
 "$PY" -m cpggym.bench --ab --rounds 60 --steps 9000

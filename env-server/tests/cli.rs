@@ -74,7 +74,7 @@ fn cpg_trace_takes_coupling_tonic_and_model_options() {
 
 #[test]
 fn sim_bench_prints_json_figures() {
-    let out = server().args(["sim-bench", "--json", "--seconds", "0.5", "--python", "none"]).output().unwrap();
+    let out = server().args(["sim-bench", "--json", "--seconds", "0.5", "--python", "none", "--rounds", "2"]).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let scenarios = v["scenarios"].as_array().unwrap();
@@ -85,6 +85,58 @@ fn sim_bench_prints_json_figures() {
     }
     assert!(v["cpg_steps_per_second"].as_f64().unwrap() > 1000.0);
     assert!(v["parallel"]["aggregate_sim_per_wall"].as_f64().unwrap() > 0.0);
+    // Without the Python anchors: both our engines still timed round by round, a note
+    // saying why the anchors are missing, and no ratio (nothing to divide by).
+    let an = &v["anchors"];
+    assert_eq!(an["rounds"], 2);
+    assert!(an["scenario"].as_str().unwrap().starts_with("sine-18dof-free"));
+    let engines: Vec<&str> = an["ours"].as_array().unwrap().iter().map(|o| o["engine"].as_str().unwrap()).collect();
+    assert_eq!(engines, ["rapier", "tree"]);
+    for o in an["ours"].as_array().unwrap() {
+        let s = &o["sim_per_wall"];
+        assert_eq!(s["rounds"].as_array().unwrap().len(), 2, "{o}");
+        let (lo, mid, hi) = (s["min"].as_f64().unwrap(), s["median"].as_f64().unwrap(), s["max"].as_f64().unwrap());
+        assert!(0.0 < lo && lo <= mid && mid <= hi, "{o}");
+        assert!(o.get("ratio").is_none() && o.get("against").is_none(), "{o}");
+    }
+    assert!(an["anchors"].as_object().unwrap().is_empty());
+    let notes: Vec<&str> = an["notes"].as_array().unwrap().iter().map(|n| n.as_str().unwrap()).collect();
+    assert!(notes.iter().any(|n| n.contains("--python none")), "{notes:?}");
+    assert!(notes.iter().any(|n| n.contains("no ratio")), "{notes:?}");
+}
+
+#[test]
+#[cfg(unix)]
+fn sim_bench_ratio_is_against_the_fastest_mujoco_anchor_without_python_in_the_loop() {
+    // A stand-in for bench/compare_engines.py, run by sh: the loop anchor is the fastest
+    // here on purpose, and must still not be the one the ratio is against.
+    let dir = std::env::temp_dir().join(format!("cpggym-anchors-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let script = dir.join("anchors.sh");
+    let report = r#"{"engines": {"mujoco_loop": {"sim_per_wall": 900.0}, "mujoco_vector": {"sim_per_wall": 100.0},
+        "mujoco_rollout": {"sim_per_wall": 200.0}}, "missing": ["pybullet_array: No module named 'pybullet'"]}"#;
+    std::fs::write(&script, format!("cat <<'EOF'\n{report}\nEOF\n")).unwrap();
+    let out = server()
+        .args(["sim-bench", "--json", "--seconds", "0.2", "--rounds", "3", "--python", "sh", "--compare-script"])
+        .arg(&script)
+        .output()
+        .unwrap();
+    std::fs::remove_dir_all(&dir).ok();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let an = &v["anchors"];
+    assert_eq!(an["anchors"]["mujoco_rollout"]["sim_per_wall"]["median"], 200.0);
+    assert_eq!(an["anchors"]["mujoco_rollout"]["sim_per_wall"]["rounds"].as_array().unwrap().len(), 3);
+    for o in an["ours"].as_array().unwrap() {
+        assert_eq!(o["against"], "mujoco_rollout", "{o}");
+        let ours = o["sim_per_wall"]["median"].as_f64().unwrap();
+        let ratio = o["ratio"].as_f64().unwrap();
+        assert!((ratio * 200.0 - ours).abs() <= 1e-9 * ours, "{o}");
+        let range: Vec<f64> = o["ratio_range"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+        assert!(range[0] <= ratio && ratio <= range[1], "{o}");
+    }
+    let notes: Vec<&str> = an["notes"].as_array().unwrap().iter().map(|n| n.as_str().unwrap()).collect();
+    assert_eq!(notes, ["pybullet_array: No module named 'pybullet'"]);
 }
 
 #[test]

@@ -1,11 +1,18 @@
 //! `cpggym-server sim-bench`: simulation speed and fidelity, side by side with other
 //! engines when a Python with mujoco or pybullet is at hand.
+//!
+//! The comparison with other engines ("anchors") runs in interleaved rounds: each round
+//! times the `sine` motion in rapier and in the tree, then asks
+//! `bench/compare_engines.py` to time the same motion in each anchor, so that a slow
+//! spell of the machine hits every engine alike. Figures are medians with the range
+//! over rounds.
 
 use anyhow::{Context, Result};
 use cpggym_env::cpg::{CpgParams, Network};
 use cpggym_env::robot::{Engine, JointModel, Support};
 use cpggym_env::{Env, EnvConfig};
 use serde::Serialize;
+use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -41,6 +48,9 @@ pub struct BenchArgs {
     /// The comparison script (default: bench/compare_engines.py beside the workspace).
     #[arg(long)]
     pub compare_script: Option<PathBuf>,
+    /// Interleaved rounds of our engines and the anchors on the `sine` motion.
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..))]
+    pub rounds: u32,
 }
 
 /// The engines the scenarios run in, as `--engine` takes them.
@@ -103,8 +113,77 @@ struct Report {
     parallel: ParallelReport,
     cpg_steps_per_second: f64,
     sweep: Vec<Fidelity>,
-    engines: Option<serde_json::Value>,
+    anchors: Anchors,
 }
+
+/// Median and range of one figure over the rounds.
+#[derive(Debug, Serialize)]
+struct Spread {
+    median: f64,
+    min: f64,
+    max: f64,
+    /// Every round's figure, in round order.
+    rounds: Vec<f64>,
+}
+
+impl Spread {
+    fn of(rounds: Vec<f64>) -> Spread {
+        let mut sorted = rounds.clone();
+        sorted.sort_by(f64::total_cmp);
+        let n = sorted.len();
+        let median = match n {
+            0 => f64::NAN,
+            _ if n % 2 == 1 => sorted[n / 2],
+            _ => 0.5 * (sorted[n / 2 - 1] + sorted[n / 2]),
+        };
+        let (min, max) = (sorted.first().copied().unwrap_or(f64::NAN), sorted.last().copied().unwrap_or(f64::NAN));
+        Spread { median, min, max, rounds }
+    }
+}
+
+/// One of our engines on the comparison motion.
+#[derive(Debug, Serialize)]
+struct OurFigure {
+    engine: String,
+    /// Simulated seconds per wall second.
+    sim_per_wall: Spread,
+    /// Whether the robot fell in any round (a fallen robot is cheaper to simulate).
+    fell: bool,
+    /// Median over median of the best MuJoCo anchor (`against`); absent without one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    ratio: Option<f64>,
+    /// The same ratio round by round, as min and max.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    ratio_range: Option<[f64; 2]>,
+    /// The anchor `ratio` is against.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    against: Option<String>,
+}
+
+/// Another engine on the comparison motion, as the script timed it.
+#[derive(Debug, Serialize)]
+struct AnchorFigure {
+    sim_per_wall: Spread,
+    /// The script's last report for it (step, sizes, version, final torso height).
+    last: serde_json::Value,
+}
+
+/// Our engines against the anchors, in interleaved rounds.
+#[derive(Debug, Serialize)]
+struct Anchors {
+    scenario: String,
+    dt: f32,
+    iterations: usize,
+    seconds: f64,
+    rounds: u32,
+    ours: Vec<OurFigure>,
+    anchors: BTreeMap<String, AnchorFigure>,
+    /// Why an anchor or a ratio is missing.
+    notes: Vec<String>,
+}
+
+/// The MuJoCo anchors a ratio may be against: those without Python in the loop.
+const FAIR_MUJOCO: [&str; 2] = ["mujoco_vector", "mujoco_rollout"];
 
 #[derive(Debug, Serialize)]
 struct ParallelReport {
@@ -198,12 +277,12 @@ fn stand(dt: f32, iterations: usize, joints: JointModel, engine: Engine) -> Resu
 
 /// The comparison motion, on the robot directly: the stand pose plus a 1 Hz, 0.1 rad
 /// sinusoid on all 18 joints, free-standing. `bench/compare_engines.py` runs the same.
-fn sine(dt: f32, iterations: usize, seconds: f64) -> Result<Scenario> {
+fn sine(dt: f32, iterations: usize, seconds: f64, engine: Engine) -> Result<Scenario> {
     use cpggym_env::robot::{Robot, RobotModel, SimConfig, SimRobot};
     let model = std::sync::Arc::new(RobotModel::bioloid()?);
     let neutral: Vec<f32> = model.joints.iter().map(|j| j.stand).collect();
     let all: Vec<usize> = (0..neutral.len()).collect();
-    let cfg = SimConfig { dt, solver_iterations: iterations, ..Default::default() };
+    let cfg = SimConfig { dt, solver_iterations: iterations, engine, ..Default::default() };
     let mut robot = SimRobot::new(model, cfg, &all, &neutral)?;
     let steps = (seconds / dt as f64).round() as u64;
     let mut targets = neutral.clone();
@@ -221,7 +300,7 @@ fn sine(dt: f32, iterations: usize, seconds: f64) -> Result<Scenario> {
     let fell = robot.torso().position.z < 0.6 * robot.start_height();
     Ok(Scenario {
         name: format!("sine-18dof-free@{:.0}Hz", 1.0 / dt),
-        engine: "rapier".into(),
+        engine: format!("{engine:?}").to_lowercase(),
         dof: 18,
         support: "none".into(),
         dt,
@@ -260,8 +339,6 @@ pub fn run(a: BenchArgs) -> Result<()> {
     }
     let default_sim = cpggym_env::robot::SimConfig::default();
     let (dt, it) = (a.dt.unwrap_or(default_sim.dt), a.iterations.unwrap_or(default_sim.solver_iterations));
-    scenarios.push(sine(dt, it, s)?);
-    scenarios.push(sine(1.0 / 240.0, it, s)?);
     let mut servoed = config(8, Support::Arm, 0.25, &a);
     servoed.sim.weld_uncontrolled = false;
     scenarios.push(scenario("gait-8dof-arm-unwelded", servoed, s)?);
@@ -342,8 +419,8 @@ pub fn run(a: BenchArgs) -> Result<()> {
         }
     }
 
-    let engines = compare_engines(&a, &scenarios)?;
-    let report = Report { machine: machine(), scenarios, parallel, cpg_steps_per_second, sweep, engines };
+    let anchors = anchors(&a, dt, it)?;
+    let report = Report { machine: machine(), scenarios, parallel, cpg_steps_per_second, sweep, anchors };
     if a.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
@@ -352,43 +429,130 @@ pub fn run(a: BenchArgs) -> Result<()> {
     Ok(())
 }
 
-fn compare_engines(a: &BenchArgs, ours: &[Scenario]) -> Result<Option<serde_json::Value>> {
-    let python = a.python.clone().or_else(|| std::env::var("CPGGYM_PYTHON").ok()).unwrap_or_else(|| "python3".into());
-    if python == "none" {
-        return Ok(None);
-    }
-    let script = a.compare_script.clone().unwrap_or_else(|| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../bench/compare_engines.py")));
-    if !script.exists() {
-        return Ok(Some(serde_json::json!({"skipped": format!("{} not found", script.display())})));
-    }
-    let urdf = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../models/bioloid_typea.urdf"));
-    let out = std::process::Command::new(&python)
-        .arg(&script)
-        .arg("--urdf")
-        .arg(&urdf)
-        .arg("--seconds")
-        .arg(a.seconds.to_string())
-        .output();
-    let out = match out {
-        Ok(o) => o,
-        Err(e) => return Ok(Some(serde_json::json!({"skipped": format!("could not run {python}: {e}")}))),
-    };
-    if !out.status.success() {
-        return Ok(Some(serde_json::json!({"skipped": String::from_utf8_lossy(&out.stderr).trim().to_string()})));
-    }
-    let mut v: serde_json::Value = serde_json::from_slice(&out.stdout).context("parsing the comparison script's JSON")?;
-    // Ratios against the same motion in rapier, at rapier's default step and at 1/240 s.
-    let sines: Vec<&Scenario> = ours.iter().filter(|s| s.name.starts_with("sine-")).collect();
-    if let Some(engines) = v.get_mut("engines").and_then(|e| e.as_object_mut()) {
-        for (_, e) in engines.iter_mut() {
-            if let Some(theirs) = e.get("sim_per_wall").and_then(|x| x.as_f64()) {
-                for s in &sines {
-                    e[format!("rapier_{}_ratio", s.name)] = serde_json::json!(s.sim_per_wall / theirs);
+/// Our engines and the anchors on the `sine` motion, round after round.
+fn anchors(a: &BenchArgs, dt: f32, iterations: usize) -> Result<Anchors> {
+    let engines = [Engine::Rapier, Engine::Tree];
+    let mut ours: Vec<(Vec<f64>, bool)> = vec![(Vec::new(), false); engines.len()];
+    let mut theirs: BTreeMap<String, (Vec<f64>, serde_json::Value)> = BTreeMap::new();
+    let mut notes: Vec<String> = Vec::new();
+    let mut script = Script::find(a, dt);
+    for _ in 0..a.rounds {
+        for (e, (figures, fell)) in engines.iter().zip(ours.iter_mut()) {
+            let s = sine(dt, iterations, a.seconds, *e)?;
+            figures.push(s.sim_per_wall);
+            *fell |= s.fell;
+        }
+        let Ok(runner) = &script else { continue };
+        match runner.run() {
+            Ok(report) => {
+                for (name, figure) in report.engines {
+                    let entry = theirs.entry(name).or_insert_with(|| (Vec::new(), serde_json::Value::Null));
+                    if let Some(x) = figure.get("sim_per_wall").and_then(|x| x.as_f64()) {
+                        entry.0.push(x);
+                    }
+                    entry.1 = figure;
+                }
+                for m in report.missing {
+                    note(&mut notes, m);
                 }
             }
+            // A script that fails once fails every round: say why once and stop asking.
+            Err(e) => script = Err(e),
         }
     }
-    Ok(Some(v))
+    if let Err(why) = &script {
+        note(&mut notes, why.clone());
+    }
+    let best = FAIR_MUJOCO
+        .iter()
+        .filter_map(|name| theirs.get(*name).filter(|(f, _)| f.len() == a.rounds as usize).map(|(f, _)| (*name, f)))
+        .max_by(|x, y| Spread::of(x.1.clone()).median.total_cmp(&Spread::of(y.1.clone()).median));
+    if best.is_none() {
+        note(&mut notes, format!("no ratio: neither {} ran in every round", FAIR_MUJOCO.join(" nor ")));
+    }
+    let ours = engines
+        .iter()
+        .zip(ours)
+        .map(|(e, (figures, fell))| {
+            let (mut ratio, mut ratio_range, mut against) = (None, None, None);
+            if let Some((name, anchor)) = best {
+                let per_round: Vec<f64> = figures.iter().zip(anchor).map(|(x, y)| x / y).collect();
+                let r = Spread::of(per_round);
+                ratio = Some(Spread::of(figures.clone()).median / Spread::of(anchor.clone()).median);
+                ratio_range = Some([r.min, r.max]);
+                against = Some(name.to_string());
+            }
+            OurFigure { engine: format!("{e:?}").to_lowercase(), sim_per_wall: Spread::of(figures), fell, ratio, ratio_range, against }
+        })
+        .collect();
+    let anchors = theirs.into_iter().map(|(name, (figures, last))| (name, AnchorFigure { sim_per_wall: Spread::of(figures), last })).collect();
+    Ok(Anchors {
+        scenario: format!("sine-18dof-free@{:.0}Hz", 1.0 / dt),
+        dt,
+        iterations,
+        seconds: a.seconds,
+        rounds: a.rounds,
+        ours,
+        anchors,
+        notes,
+    })
+}
+
+/// Adds a note unless it is already there (the same message from every round).
+fn note(notes: &mut Vec<String>, message: String) {
+    if !notes.contains(&message) {
+        notes.push(message);
+    }
+}
+
+/// What `bench/compare_engines.py` prints.
+#[derive(Debug, serde::Deserialize)]
+struct ScriptReport {
+    engines: BTreeMap<String, serde_json::Value>,
+    missing: Vec<String>,
+}
+
+/// How to run the comparison script for one round.
+struct Script {
+    python: String,
+    script: PathBuf,
+    urdf: PathBuf,
+    seconds: f64,
+    dt: f32,
+}
+
+impl Script {
+    /// The interpreter and script, or why there is none to run.
+    fn find(a: &BenchArgs, dt: f32) -> Result<Script, String> {
+        let python = a.python.clone().or_else(|| std::env::var("CPGGYM_PYTHON").ok()).unwrap_or_else(|| "python3".into());
+        if python == "none" {
+            return Err("anchors skipped: --python none".into());
+        }
+        let script = a.compare_script.clone().unwrap_or_else(|| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../bench/compare_engines.py")));
+        if !script.exists() {
+            return Err(format!("anchors skipped: {} not found", script.display()));
+        }
+        let urdf = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../models/bioloid_typea.urdf"));
+        Ok(Script { python, script, urdf, seconds: a.seconds, dt })
+    }
+
+    /// One round of every anchor the script can run.
+    fn run(&self) -> Result<ScriptReport, String> {
+        let out = std::process::Command::new(&self.python)
+            .arg(&self.script)
+            .arg("--urdf")
+            .arg(&self.urdf)
+            .arg("--seconds")
+            .arg(self.seconds.to_string())
+            .arg("--dt")
+            .arg(f64::from(self.dt).to_string())
+            .output()
+            .map_err(|e| format!("anchors skipped: could not run {}: {e}", self.python))?;
+        if !out.status.success() {
+            return Err(format!("anchors skipped: {} failed: {}", self.script.display(), String::from_utf8_lossy(&out.stderr).trim()));
+        }
+        serde_json::from_slice(&out.stdout).map_err(|e| format!("anchors skipped: {}'s JSON: {e}", self.script.display()))
+    }
 }
 
 fn print_table(r: &Report) {
@@ -413,7 +577,21 @@ fn print_table(r: &Report) {
             );
         }
     }
-    if let Some(e) = &r.engines {
-        println!("other engines: {}", serde_json::to_string_pretty(e).unwrap_or_default());
+    let an = &r.anchors;
+    println!("{} ({} s, {} iteration(s) in ours), {} interleaved rounds: sim-s/wall-s median [min-max]", an.scenario, an.seconds, an.iterations, an.rounds);
+    for o in &an.ours {
+        let s = &o.sim_per_wall;
+        print!("{:<16} {:>8.1} [{:.1}-{:.1}]", o.engine, s.median, s.min, s.max);
+        if let (Some(ratio), Some([lo, hi]), Some(against)) = (o.ratio, o.ratio_range, &o.against) {
+            print!("  {ratio:.2}x {against} [{lo:.2}-{hi:.2}]");
+        }
+        println!("{}", if o.fell { "  (fell)" } else { "" });
+    }
+    for (name, f) in &an.anchors {
+        let s = &f.sim_per_wall;
+        println!("{:<16} {:>8.1} [{:.1}-{:.1}]", name, s.median, s.min, s.max);
+    }
+    for n in &an.notes {
+        println!("note: {n}");
     }
 }
