@@ -545,7 +545,7 @@ impl Script {
             .arg("--seconds")
             .arg(self.seconds.to_string())
             .arg("--dt")
-            .arg(f64::from(self.dt).to_string())
+            .arg(self.dt.to_string())
             .output()
             .map_err(|e| format!("anchors skipped: could not run {}: {e}", self.python))?;
         if !out.status.success() {
