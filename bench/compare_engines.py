@@ -11,10 +11,8 @@ cpggym's AX-12A model), and PyBullet's URDF loader with position-controlled moto
 passes its own). Robot links do not collide with each other in any engine, as in ours
 (`sim.self_collision = false`); they collide with the floor.
 
-Each anchor is timed separately so that the cost of driving an engine from Python is
-visible rather than charged to the engine:
-- `mujoco_loop`: the 18 controls set one by one in a Python loop every step (how this
-  script used to time MuJoCo; Python overhead dominates);
+Each anchor is timed separately, each the way its best users drive it (no per-joint
+Python loop: that is how this script once timed MuJoCo, and it halved MuJoCo's figure):
 - `mujoco_vector`: the controls precomputed, set as one vector per step, `mj_step`;
 - `mujoco_rollout`: the whole control sequence handed to `mujoco.rollout`, all in C;
 - `pybullet_array`: precomputed targets through `setJointMotorControlArray`.
@@ -119,22 +117,6 @@ def mujoco_figure(model, torso_z, seconds, wall, dt):
             "torso_height_end": float(torso_z), "version": mujoco.__version__}
 
 
-def run_mujoco_loop(urdf_text, seconds, dt):
-    """The old, unfair timing: targets computed and set joint by joint in Python."""
-    import mujoco
-
-    model, data, names = mujoco_stand(urdf_text, dt)
-    steps = int(round(seconds / dt))
-    t0 = time.perf_counter()
-    for k in range(steps):
-        t = k * dt
-        for i, n in enumerate(names):
-            data.ctrl[i] = target(n, t)
-        mujoco.mj_step(model, data)
-    wall = time.perf_counter() - t0
-    return mujoco_figure(model, data.qpos[2], seconds, wall, dt)
-
-
 def run_mujoco_vector(urdf_text, seconds, dt):
     """One vector assignment and one `mj_step` per step: what is left of Python is a
     loop iteration and two calls."""
@@ -209,7 +191,6 @@ def run_pybullet_array(urdf_path, seconds, dt):
 
 
 ANCHORS = {
-    "mujoco_loop": (run_mujoco_loop, "text"),
     "mujoco_vector": (run_mujoco_vector, "text"),
     "mujoco_rollout": (run_mujoco_rollout, "text"),
     "pybullet_array": (run_pybullet_array, "path"),
