@@ -1,7 +1,9 @@
 //! The CPG against facts: Matsuoka's oscillation condition and frequency formula, the
-//! amplitude's proportionality to u0, entrainment, and the two coupling models.
+//! amplitude's proportionality to u0, entrainment, the two coupling models, and a network
+//! that stays bounded whatever its genes.
 
-use cpggym_env::cpg::{CpgParams, InputModel, Network, OscillatorParams, OscillatorState, Tonic};
+use cpggym_env::cpg::{CpgParams, GenomeKind, GenomeLayout, InputModel, Network, OscillatorParams, OscillatorState, Tonic, DEFAULT_INPUT_LIMIT};
+use rand::{Rng, SeedableRng};
 
 /// Output samples of one oscillator after a transient.
 fn run_single(p: OscillatorParams, tonic: Tonic, dt: f64, settle: f64, record: f64) -> Vec<f64> {
@@ -231,4 +233,131 @@ fn genome_decodes_to_documented_ranges() {
     assert!((o.tau_u - 0.05).abs() < 1e-12 && (o.tau_v - 0.15).abs() < 1e-12 && (o.beta - 4.0).abs() < 1e-12);
     assert!((p.tonic[0].level - 0.2).abs() < 1e-12 && (p.gain[0] - 0.5).abs() < 1e-12 && (p.offset[0] + 0.4).abs() < 1e-12);
     assert_eq!(p.oscillators[1], OscillatorParams::default());
+}
+
+/// Largest |u| of a network over `seconds`, or `None` once a state is not finite.
+fn peak_inner_state(params: CpgParams, dt: f64, seconds: f64) -> Option<f64> {
+    let mut net = Network::new(params).expect("valid network");
+    let mut peak: f64 = 0.0;
+    for _ in 0..(seconds / dt).round() as usize {
+        net.step(dt);
+        if !net.is_finite() {
+            return None;
+        }
+        peak = net.states().iter().fold(peak, |m, s| m.max(s.u1.abs()).max(s.u2.abs()));
+    }
+    Some(peak)
+}
+
+/// Random full genomes, uniform over the GA's gene range, with τu spanning two octaves
+/// (as pre-evolution searches them) so that some oscillators are faster than the step.
+fn random_networks(n: usize, model: InputModel, count: usize, seed: u64) -> Vec<CpgParams> {
+    let mut layout = GenomeLayout::new(GenomeKind::Full, n, 0.25, model, Tonic::default());
+    layout.ranges.tau_octaves = 2.0;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    (0..count)
+        .map(|_| {
+            let genes: Vec<f64> = (0..layout.len()).map(|_| rng.gen_range(-1.0..=1.0)).collect();
+            layout.decode(&genes).expect("genome fits its layout")
+        })
+        .collect()
+}
+
+#[test]
+fn random_networks_stay_bounded() {
+    for n in [8, 18] {
+        for model in [InputModel::Liu, InputModel::Shan] {
+            for (k, params) in random_networks(n, model, 40, 7).into_iter().enumerate() {
+                assert_eq!(params.input_limit, DEFAULT_INPUT_LIMIT);
+                let peak = peak_inner_state(params, 0.01, 20.0);
+                // A bounded drive of |u0 + z| <= 3.8 with β, |w| <= 4 keeps |u| well under 20.
+                assert!(peak.is_some_and(|p| p < 20.0), "{n} oscillators, {model:?}, genome {k}: peak |u| {peak:?}");
+            }
+        }
+    }
+}
+
+#[test]
+fn without_the_bound_random_networks_run_away() {
+    // The premise of the bound: the same genomes, unbounded, mostly blow up.
+    let runaway = random_networks(8, InputModel::Liu, 40, 7)
+        .into_iter()
+        .filter(|p| {
+            let mut p = p.clone();
+            p.input_limit = f64::INFINITY;
+            peak_inner_state(p, 0.01, 20.0).is_none_or(|u| u > 1e6)
+        })
+        .count();
+    assert!(runaway >= 20, "only {runaway} of 40 unbounded random networks ran away");
+}
+
+#[test]
+fn the_bound_changes_nothing_inside_it() {
+    // Weak coupling keeps every |z| far below the bound: bit-identical to no bound.
+    let mut params = CpgParams::uncoupled(6, 0.25);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    params.coupling.iter_mut().for_each(|a| *a = rng.gen_range(-0.05..0.05));
+    let mut unbounded = params.clone();
+    unbounded.input_limit = f64::INFINITY;
+    let (mut a, mut b) = (Network::new(params).unwrap(), Network::new(unbounded).unwrap());
+    let mut peak_z: f64 = 0.0;
+    for _ in 0..2000 {
+        let (z1, _) = a.inputs();
+        peak_z = z1.iter().fold(peak_z, |m, z| m.max(z.abs()));
+        a.step(0.01);
+        b.step(0.01);
+        assert_eq!(a.states(), b.states());
+    }
+    assert!(peak_z > 0.0 && peak_z < DEFAULT_INPUT_LIMIT, "peak |z| {peak_z}");
+}
+
+#[test]
+fn a_network_input_past_the_bound_is_held_at_it() {
+    let mut params = CpgParams::uncoupled(2, 0.25);
+    params.coupling = vec![0.0, 50.0, 50.0, 0.0];
+    let mut net = Network::new(params).unwrap();
+    for _ in 0..500 {
+        net.step(0.01);
+        let (z1, _) = net.inputs();
+        assert!(z1.iter().all(|z| z.abs() <= DEFAULT_INPUT_LIMIT), "{z1:?}");
+    }
+    assert!(net.is_finite());
+}
+
+#[test]
+fn an_oscillator_faster_than_the_step_takes_substeps() {
+    let p = OscillatorParams { tau_u: 0.004, ..OscillatorParams::default() };
+    let mut params = CpgParams::uncoupled(1, 0.25);
+    params.oscillators[0] = p;
+    let mut net = Network::new(params).unwrap();
+    let mut by_hand = OscillatorState::default();
+    for _ in 0..300 {
+        net.step(0.01);
+        // ⌈0.01 / 0.004⌉ = 3 substeps of a third of the step.
+        for _ in 0..3 {
+            by_hand.step(&p, Tonic::default().at(0.0), 0.0, 0.0, 0.01 / 3.0);
+        }
+        assert_eq!(net.states()[0], by_hand);
+    }
+    assert!(net.is_finite());
+    // At the report's dt/τu = 0.4 there is exactly one step of dt.
+    let mut table1 = Network::new(CpgParams::uncoupled(1, 0.25)).unwrap();
+    let mut one = OscillatorState::default();
+    for _ in 0..300 {
+        table1.step(0.01);
+        one.step(&OscillatorParams::default(), (1.0, 1.0), 0.0, 0.0, 0.01);
+        assert_eq!(table1.states()[0], one);
+    }
+}
+
+#[test]
+fn too_short_a_time_constant_or_no_bound_at_all_is_refused() {
+    let mut params = CpgParams::uncoupled(2, 0.25);
+    params.oscillators[1].tau_u = 1e-6;
+    assert!(Network::new(params).unwrap_err().to_string().contains("cpg.oscillators[1]"));
+    let mut params = CpgParams::uncoupled(2, 0.25);
+    params.input_limit = 0.0;
+    assert!(Network::new(params.clone()).unwrap_err().to_string().contains("input_limit"));
+    params.input_limit = f64::NAN;
+    assert!(Network::new(params).is_err());
 }

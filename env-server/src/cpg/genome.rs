@@ -67,6 +67,36 @@ impl Default for GenomeRanges {
     }
 }
 
+/// The widest time-constant range a genome may span: ±4 octaves keeps τu at 1.6 ms or
+/// more, so that a network step of up to 0.05 s takes at most 32 Euler substeps.
+pub const MAX_TAU_OCTAVES: f64 = 4.0;
+
+impl GenomeRanges {
+    /// Checks every range; errors name the key (`genome_ranges.…`).
+    pub fn validate(&self) -> Result<(), crate::error::ConfigError> {
+        let fields = [
+            ("coupling", self.coupling),
+            ("tau_octaves", self.tau_octaves),
+            ("beta", self.beta),
+            ("u0", self.u0),
+            ("gain", self.gain),
+            ("offset", self.offset),
+        ];
+        for (name, v) in fields {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(crate::error::ConfigError::new(format!("genome_ranges.{name}"), format!("must be finite and >= 0, got {v}")));
+            }
+        }
+        if self.tau_octaves > MAX_TAU_OCTAVES {
+            return Err(crate::error::ConfigError::new(
+                "genome_ranges.tau_octaves",
+                format!("must be at most {MAX_TAU_OCTAVES}, got {}", self.tau_octaves),
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// The defaults that a zero gene stands for, and the layout of the genome.
 #[derive(Debug, Clone, PartialEq)]
 pub struct GenomeLayout {

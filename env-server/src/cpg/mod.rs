@@ -7,6 +7,6 @@ pub mod oscillator;
 pub mod tonic;
 
 pub use genome::{GenomeError, GenomeKind, GenomeLayout, GenomeRanges};
-pub use network::{CpgParams, InputModel, Network};
+pub use network::{CpgParams, InputModel, Network, DEFAULT_INPUT_LIMIT, MIN_TIME_CONSTANT};
 pub use oscillator::{OscillatorParams, OscillatorState};
 pub use tonic::Tonic;

@@ -41,7 +41,31 @@ pub struct CpgParams {
     pub offset: Vec<f64>,
     /// Input model for the coupling.
     pub input_model: InputModel,
+    /// Bound on each neuron's network input, `|z| ≤ input_limit`. Default
+    /// [`DEFAULT_INPUT_LIMIT`]; `f64::INFINITY` turns it off.
+    ///
+    /// Without it the network is not bounded: Liu's input is linear in the unrectified
+    /// inner states, so any coupling matrix whose loop gain exceeds the neurons' own decay
+    /// grows exponentially, and Shan's excitatory weights do the same through the outputs.
+    /// Uniform random weights in [−1, 1] over 8 or 18 oscillators do this almost always
+    /// (inner states past 1e30 within seconds). With the input bounded every oscillator is
+    /// a Matsuoka oscillator under a bounded drive, whose states stay bounded. Networks
+    /// whose inputs stay inside the bound are untouched, bit for bit.
+    #[serde(default = "default_input_limit")]
+    pub input_limit: f64,
 }
+
+/// The default bound on a neuron's network input: twice the report's tonic input
+/// u0 = 1. Evolved networks that oscillate without running away stay below 1.5.
+pub const DEFAULT_INPUT_LIMIT: f64 = 2.0;
+
+fn default_input_limit() -> f64 {
+    DEFAULT_INPUT_LIMIT
+}
+
+/// The shortest time constant a network accepts (s). It bounds the Euler substeps one
+/// network step may take (see [`Network::step`]).
+pub const MIN_TIME_CONSTANT: f64 = 1e-4;
 
 impl CpgParams {
     /// `n` uncoupled oscillators with the report's defaults, the given gain and no offset.
@@ -53,6 +77,7 @@ impl CpgParams {
             gain: vec![gain; n],
             offset: vec![0.0; n],
             input_model: InputModel::Liu,
+            input_limit: DEFAULT_INPUT_LIMIT,
         }
     }
 
@@ -84,9 +109,15 @@ impl CpgParams {
             ));
         }
         for (i, p) in self.oscillators.iter().enumerate() {
-            if !(p.tau_u > 0.0 && p.tau_v > 0.0) {
-                return Err(ConfigError::new(format!("cpg.oscillators[{i}]"), "time constants must be positive"));
+            if !(p.tau_u >= MIN_TIME_CONSTANT && p.tau_v >= MIN_TIME_CONSTANT && p.tau_u.is_finite() && p.tau_v.is_finite()) {
+                return Err(ConfigError::new(
+                    format!("cpg.oscillators[{i}]"),
+                    format!("time constants must be finite and at least {MIN_TIME_CONSTANT} s, got tau_u {} and tau_v {}", p.tau_u, p.tau_v),
+                ));
             }
+        }
+        if self.input_limit.is_nan() || self.input_limit <= 0.0 {
+            return Err(ConfigError::new("cpg.input_limit", format!("must be positive (or infinite), got {}", self.input_limit)));
         }
         Ok(())
     }
@@ -173,19 +204,33 @@ impl Network {
                     }
                 }
             }
-            z1[i] = a1;
-            z2[i] = a2;
+            // `clamp` leaves a value inside the bound exactly as it is, so a network that
+            // never reaches the bound runs as if there were none.
+            let lim = self.params.input_limit;
+            z1[i] = a1.clamp(-lim, lim);
+            z2[i] = a2.clamp(-lim, lim);
         }
     }
 
-    /// Advances every oscillator by one Euler step of `dt`. Inputs are computed from the
-    /// old states of all oscillators first, so the result does not depend on their order.
+    /// Advances the network by `dt`. Inputs are computed from the old states of all
+    /// oscillators first, so the result does not depend on their order.
+    ///
+    /// An oscillator whose τu is shorter than `dt` takes `⌈dt/τu⌉` equal Euler substeps
+    /// under the same inputs. Explicit Euler of these equations diverges once the step
+    /// nears 1.5 τu (random networks with τu down to dt/1.6 ran to infinity in a third
+    /// of the cases); at most one τu per substep it stays bounded. The report's dt/τu of
+    /// 0.4 takes a single step, exactly its eqs (5)–(6).
     pub fn step(&mut self, dt: f64) {
         let (mut z1, mut z2) = (std::mem::take(&mut self.z1), std::mem::take(&mut self.z2));
         self.compute_inputs(&mut z1, &mut z2);
         for (i, s) in self.states.iter_mut().enumerate() {
             let u0 = self.params.tonic[i].at(self.t);
-            s.step(&self.params.oscillators[i], u0, z1[i], z2[i], dt);
+            let p = &self.params.oscillators[i];
+            let substeps = (dt / p.tau_u).ceil().max(1.0) as u32;
+            let h = dt / f64::from(substeps);
+            for _ in 0..substeps {
+                s.step(p, u0, z1[i], z2[i], h);
+            }
         }
         self.z1 = z1;
         self.z2 = z2;

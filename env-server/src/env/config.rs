@@ -48,6 +48,10 @@ pub struct EnvConfig {
     pub tonic: Tonic,
     /// CPG integration step (s). Default 0.01 (the report's).
     pub cpg_dt: f64,
+    /// Bound on each CPG neuron's network input |z| (see `CpgParams::input_limit`).
+    /// Default 2.0, twice the tonic input. `inf` turns it off, which is how a gait
+    /// recorded before the bound existed replays as it was recorded.
+    pub cpg_input_limit: f64,
     /// Joint amplitude per unit of oscillator output (rad). Default 0.25.
     pub gain: f64,
     /// The pose the CPG oscillates around. Default `stand`.
@@ -85,6 +89,7 @@ impl Default for EnvConfig {
             input_model: InputModel::Liu,
             tonic: Tonic::default(),
             cpg_dt: 0.01,
+            cpg_input_limit: crate::cpg::DEFAULT_INPUT_LIMIT,
             gain: 0.25,
             neutral_pose: PoseName::Stand,
             episode_seconds: 20.0,
@@ -214,6 +219,10 @@ impl EnvConfig {
         if !(self.cpg_dt.is_finite() && self.cpg_dt > 0.0 && self.cpg_dt <= 0.05) {
             return Err(ConfigError::new("cpg_dt", format!("must be in (0, 0.05] s, got {}", self.cpg_dt)));
         }
+        if self.cpg_input_limit.is_nan() || self.cpg_input_limit <= 0.0 {
+            return Err(ConfigError::new("cpg_input_limit", format!("must be positive (inf: no bound), got {}", self.cpg_input_limit)));
+        }
+        self.genome_ranges.validate()?;
         if !(self.episode_seconds.is_finite() && self.episode_seconds > 0.0 && self.episode_seconds <= 3600.0) {
             return Err(ConfigError::new("episode_seconds", format!("must be in (0, 3600], got {}", self.episode_seconds)));
         }

@@ -210,6 +210,7 @@ impl Env {
         let n = controlled.len();
         let mut layout = GenomeLayout::new(cfg.genome, n, cfg.gain, cfg.input_model, cfg.tonic);
         layout.ranges = cfg.genome_ranges;
+        layout.base.input_limit = cfg.cpg_input_limit;
         let base = if cfg.base_genome.is_empty() {
             layout.base.clone()
         } else {
