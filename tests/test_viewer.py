@@ -141,6 +141,85 @@ def test_a_replay_file_with_missing_fields_is_refused_naming_them(tmp_path):
     assert not (tmp_path / "p.html").exists()
 
 
+def test_a_trajectory_csv_goes_on_the_page_as_a_ghost_where_the_replay_was(tmp_path, browser):
+    csv = tmp_path / "walk.csv"
+    r = subprocess.run([ga_binary(), "replay", str(BEST), "--csv", str(csv)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    page = tmp_path / "csv.html"
+    r = subprocess.run([ga_binary(), "replay", str(BEST), "--html", str(page), "--with", str(csv)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    p = Page(browser, page.as_uri() + "?paused")
+    try:
+        assert p.errors == [], p.errors
+        names = p.eval("Array.from(document.querySelectorAll('#tracks li')).map(li => li.textContent)")
+        assert len(names) == 2 and names[1].startswith("walk (ghost): trajectory of"), names
+        # The CSV is the same replay of the same genome: its ghost stands where the
+        # replayed robot does, at the start and late in the episode, which it walked.
+        end = p.eval("cpggymViewer.end")
+        at = {}
+        for t in (0.1, end - 0.05):
+            p.eval("(t) => cpggymViewer.setTime(t)", t)
+            solid, ghost = p.eval("cpggymViewer.torso(0)"), p.eval("cpggymViewer.torso(1)")
+            assert np.abs(np.array(solid[:3]) - np.array(ghost[:3])).max() < 0.01, (t, solid, ghost)
+            at[t] = ghost
+        assert abs(at[end - 0.05][0] - at[0.1][0]) > 0.05, at
+        assert p.errors == [], p.errors
+    finally:
+        p.close()
+
+
+def test_a_trajectory_csv_with_missing_columns_is_refused_naming_them(tmp_path):
+    bad = tmp_path / "cut.csv"
+    bad.write_text("t,x,y,z,qw,r_knee\n0.005,0,0,0.3,1,0.1\n")
+    page = tmp_path / "p.html"
+    r = subprocess.run([ga_binary(), "replay", str(BEST), "--html", str(page), "--with", str(bad)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode != 0
+    assert "cut.csv: missing columns qx, qy, qz, r_shoulder_pitch," in r.stderr, r.stderr
+    assert ", r_knee," not in r.stderr and "l_knee" in r.stderr, r.stderr
+    assert not page.exists()
+
+
+def test_the_log_scale_note_sits_above_the_plot_not_on_its_lines(tmp_path, browser, replay_page):
+    # The genome's outputs stay small: a linear axis and no note.
+    p = Page(browser, replay_page.as_uri() + "?paused")
+    try:
+        assert p.eval("document.getElementById('plot-legend').dataset.scale") == "linear"
+        assert p.eval("document.getElementById('plot-scale').hidden") is True
+    finally:
+        p.close()
+    # The same page with one oscillator run away, as a diverging CPG's do.
+    html = replay_page.read_text()
+    start = html.index('<script type="application/json" id="replay-data">') + len('<script type="application/json" id="replay-data">')
+    stop = html.index("</script>", start)
+    data = json.loads(html[start:stop])
+    for f in data["tracks"][0]["frames"]:
+        f["cpg"][0] = f["cpg"][0] * 1e6 + 1e5
+    runaway = tmp_path / "runaway.html"
+    runaway.write_text(html[:start] + json.dumps(data).replace("<", "\\u003c") + html[stop:])
+    p = Page(browser, runaway.as_uri() + "?paused")
+    try:
+        p.eval("cpggymViewer.setTime(1)")
+        assert p.eval("document.getElementById('plot-legend').dataset.scale") == "symlog"
+        note = p.page.locator("#plot-scale")
+        assert note.is_visible() and note.inner_text().startswith("log scale")
+        box, plot = note.bounding_box(), p.page.locator("#plot").bounding_box()
+        # Wholly above the canvas, and the canvas keeps its height.
+        assert box["y"] + box["height"] <= plot["y"], (box, plot)
+        assert plot["height"] >= 150, plot
+        # No text is drawn into the canvas: its top left corner, where the note was,
+        # holds only the white background and the plot's lines, in their colours.
+        corner = p.eval("""() => {
+            const c = document.getElementById('plot'), d = c.getContext('2d').getImageData(0, 0, 220, 18).data;
+            const grey = []; for (let i = 0; i < d.length; i += 4) if (d[i] === 0x66 && d[i + 1] === 0x66 && d[i + 2] === 0x77) grey.push(i);
+            return grey.length; }""")
+        assert corner == 0, f"{corner} pixels of the old in-canvas note's colour"
+        assert p.errors == [], p.errors
+    finally:
+        p.close()
+
+
 # ---- the live view ----------------------------------------------------------------
 
 

@@ -36,9 +36,10 @@ pub struct ReplayArgs {
     /// contacts and the CPG outputs.
     #[arg(long)]
     html: Option<PathBuf>,
-    /// Add the tracks of this replay file (JSON, as `cpggym.viewer` records a policy's
-    /// episode) to the `--html` page, as ghosts. Repeatable.
-    #[arg(long = "with", value_name = "REPLAY_JSON")]
+    /// Add the tracks of this replay file to the `--html` page, as ghosts: a replay
+    /// JSON (as `cpggym.viewer` records a policy's episode), or a trajectory CSV (`.csv`,
+    /// as `replay --csv` writes in simulation), drawn on the genome's robot. Repeatable.
+    #[arg(long = "with", value_name = "REPLAY")]
     with: Vec<PathBuf>,
     /// Frames a second of simulated time a replay page keeps.
     #[arg(long, default_value_t = Recorder::DEFAULT_HZ)]
@@ -94,8 +95,8 @@ fn simulation(best: &Path, csv: Option<&Path>, engines: &[Engine], page: Option<
     let mut extra = Vec::new();
     if let Some(p) = &page {
         for f in p.with {
-            let r = Replay::read(f)?;
-            extra.extend(r.tracks.into_iter().map(|mut t| {
+            let tracks = if is_csv(f) { vec![replay::track_from_csv(f, cfg.clone(), p.hz)?] } else { Replay::read(f)?.tracks };
+            extra.extend(tracks.into_iter().map(|mut t| {
                 t.ghost = true;
                 t
             }));
@@ -137,6 +138,12 @@ fn simulation(best: &Path, csv: Option<&Path>, engines: &[Engine], page: Option<
         println!("replay page: {}", shown.display());
     }
     Ok(())
+}
+
+/// Whether a `--with` file is a trajectory CSV rather than a replay JSON: by its name,
+/// which is how `replay --csv` and `cpggym.viewer` name what they write.
+fn is_csv(path: &Path) -> bool {
+    path.extension().is_some_and(|e| e.eq_ignore_ascii_case("csv"))
 }
 
 /// Plays a genome on the real robot at the CPG rate, logging commanded and measured

@@ -106,10 +106,13 @@ class RobotView {
 }
 
 // The CPG outputs against time: one line per oscillator, a cursor at the time shown.
+// The scale's note is an element above the canvas, not text drawn in it, where it
+// covered the lines it was about.
 class Plot {
-  constructor(canvas, legend) {
+  constructor(canvas, legend, scaleNote) {
     this.canvas = canvas;
     this.legend = legend;
+    this.scaleNote = scaleNote;
   }
 
   setNames(names) {
@@ -129,7 +132,7 @@ class Plot {
     const w = c.width = c.clientWidth * devicePixelRatio, h = c.height = c.clientHeight * devicePixelRatio;
     ctx.fillStyle = '#fff';
     ctx.fillRect(0, 0, w, h);
-    if (!frames.length || !this.names || !this.names.length) return;
+    if (!frames.length || !this.names || !this.names.length) { this.scaleNote.hidden = true; return; }
     // A runaway oscillator (outputs of 1e30 happen: the CPG diverges while the joint
     // targets stay clamped) would flatten every other line, so past a span of 100 the
     // axis is logarithmic on both sides of zero, and says so.
@@ -138,6 +141,7 @@ class Plot {
     const symlog = hi - lo > 100;
     const tr = symlog ? (v) => Math.sign(v) * Math.log10(1 + Math.abs(v)) : (v) => v;
     this.legend.dataset.scale = symlog ? 'symlog' : 'linear';
+    this.scaleNote.hidden = !symlog;
     if (symlog) { lo = tr(lo); hi = tr(hi); }
     if (!(hi > lo)) { lo -= 1; hi += 1; }
     const span = Math.max(t1 - t0, 1e-9);
@@ -154,11 +158,6 @@ class Plot {
     });
     ctx.strokeStyle = '#000';
     ctx.beginPath(); ctx.moveTo(x(cursor), 0); ctx.lineTo(x(cursor), h); ctx.stroke();
-    if (symlog) {
-      ctx.fillStyle = '#667';
-      ctx.font = `${11 * devicePixelRatio}px sans-serif`;
-      ctx.fillText('log scale: sign(o)·log10(1+|o|)', 6 * devicePixelRatio, 14 * devicePixelRatio);
-    }
   }
 }
 
@@ -233,7 +232,7 @@ async function main() {
   const camera = new THREE.PerspectiveCamera(40, 1, 0.02, 100);
   camera.up.set(0, 0, 1);
   const rig = new CameraRig(THREE, camera, renderer.domElement);
-  const plot = new Plot($('plot'), $('plot-legend'));
+  const plot = new Plot($('plot'), $('plot-legend'), $('plot-scale'));
   $('camera').addEventListener('change', (e) => { rig.mode = e.target.value; });
 
   function resize() {

@@ -117,10 +117,16 @@ pub fn robot_faces(robot: &SimRobot) -> Vec<Face> {
 /// the other (world frame): the rods and their skids, the side arm's reach and post, the
 /// fixed stand's post. Shared with the browser views, so both draw the same supports.
 pub fn support_bars(robot: &SimRobot) -> Vec<(Vector, Vector)> {
-    let cfg = robot.config();
     let torso = robot.torso();
-    let torso_pose = Pose::from_parts(torso.position, torso.rotation);
-    let origin = torso.position;
+    support_bars_at(robot, Pose::from_parts(torso.position, torso.rotation))
+}
+
+/// The supports of `robot` with its torso at `torso_pose`, wherever the physics has it:
+/// for a trajectory played back by kinematics (`cpggym-ga replay --csv` files on a
+/// replay page), whose torso pose comes from the file.
+pub fn support_bars_at(robot: &SimRobot, torso_pose: Pose) -> Vec<(Vector, Vector)> {
+    let cfg = robot.config();
+    let origin = torso_pose.translation;
     let mut out = Vec::new();
     match cfg.support {
         Support::None => {}

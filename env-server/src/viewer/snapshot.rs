@@ -11,7 +11,7 @@
 use crate::env::Env;
 use crate::render::scene;
 use crate::robot::{Robot, SimRobot, Support};
-use rapier3d::math::{Pose, Vector};
+use rapier3d::math::{Pose, Rotation, Vector};
 use serde::{Deserialize, Serialize};
 
 /// The format name a replay file starts with, so a stray JSON file is told apart.
@@ -110,6 +110,11 @@ fn round(v: f64, per: f64) -> f64 {
     }
 }
 
+/// How near the ground a sole's lowest corner is taken to touch it, for states posed by
+/// kinematics (m): the physics' contacts hold soles a fraction of a millimetre in or
+/// above the ground, and a lifted sole clears it by centimetres.
+pub const SOLE_CONTACT: f32 = 0.003;
+
 /// Lengths (m) to 0.1 mm.
 const LENGTH: f64 = 1e4;
 /// Unitless numbers (quaternion parts, CPG outputs) to 1e-4.
@@ -176,6 +181,37 @@ impl Snapshot {
             })
             .collect();
         Self { t, poses, contacts: robot.foot_contacts(), cpg: cpg.map(|o| round(o, UNIT)).collect(), bars }
+    }
+
+    /// `robot` posed by kinematics alone at `t`: its torso at `torso` (`x, y, z, qw, qx,
+    /// qy, qz`, as in [`Snapshot::poses`]; the quaternion is normalised) and every model
+    /// joint at `q` (model order), wherever its physics has it. For trajectories that
+    /// hold only a torso pose and joint angles (`cpggym-ga replay --csv`): a sole
+    /// touches when its lowest corner is within [`SOLE_CONTACT`] of the ground, and
+    /// there are no CPG outputs.
+    pub fn posed(robot: &SimRobot, t: f64, torso: [f64; 7], q: &[f32]) -> Self {
+        let [x, y, z, qw, qx, qy, qz] = torso.map(|c| c as f32);
+        let torso = Pose::from_parts(Vector::new(x, y, z), Rotation::from_xyzw(qx, qy, qz, qw).normalize());
+        let model = robot.model();
+        let links = model.forward_kinematics(torso, q);
+        let soles = ["r_", "l_"].map(|side| model.links.iter().position(|l| l.name.starts_with(side) && l.name.ends_with("foot")));
+        let contacts = soles.map(|sole| {
+            sole.is_some_and(|k| {
+                let lowest = model.links[k].boxes.iter().flat_map(|b| {
+                    let world = links[k] * b.pose;
+                    b.corners().map(move |c| world.transform_point(c).z)
+                });
+                lowest.fold(f32::INFINITY, f32::min) <= SOLE_CONTACT
+            })
+        });
+        let bars = scene::support_bars_at(robot, torso)
+            .into_iter()
+            .map(|(a, b)| {
+                let (a, b) = (v3(a), v3(b));
+                [a[0], a[1], a[2], b[0], b[1], b[2]]
+            })
+            .collect();
+        Self { t, poses: links.iter().map(pose7).collect(), contacts, cpg: Vec::new(), bars }
     }
 
     /// The state of `env`'s current episode; none before the first reset or over the
