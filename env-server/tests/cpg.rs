@@ -257,7 +257,7 @@ fn random_networks(n: usize, model: InputModel, count: usize, seed: u64) -> Vec<
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     (0..count)
         .map(|_| {
-            let genes: Vec<f64> = (0..layout.len()).map(|_| rng.gen_range(-1.0..=1.0)).collect();
+            let genes: Vec<f64> = (0..layout.len()).map(|_| rng.random_range(-1.0..=1.0)).collect();
             layout.decode(&genes).expect("genome fits its layout")
         })
         .collect()
@@ -296,7 +296,7 @@ fn the_bound_changes_nothing_inside_it() {
     // Weak coupling keeps every |z| far below the bound: bit-identical to no bound.
     let mut params = CpgParams::uncoupled(6, 0.25);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
-    params.coupling.iter_mut().for_each(|a| *a = rng.gen_range(-0.05..0.05));
+    params.coupling.iter_mut().for_each(|a| *a = rng.random_range(-0.05..0.05));
     let mut unbounded = params.clone();
     unbounded.input_limit = f64::INFINITY;
     let (mut a, mut b) = (Network::new(params).unwrap(), Network::new(unbounded).unwrap());
