@@ -16,6 +16,7 @@
 pub mod affinity;
 pub mod budget;
 mod config;
+pub mod curve;
 mod dispatch;
 pub mod pipe;
 mod reply;
