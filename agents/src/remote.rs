@@ -44,11 +44,17 @@ pub struct RemoteConfig {
     /// else `$CPGGYM_TOKEN` is used when set. Default none.
     #[serde(skip)]
     pub token: Option<String>,
+    /// The servers' CURVE public key: a `server.key` file (`cpggym-server keygen`) or its
+    /// 40 Z85 characters. Every link is then encrypted, with a fresh client key pair per
+    /// connection, and a server with another key gets nothing. Public, so kept in the
+    /// run's config (a resumed run connects the same way). Default none.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub server_key: Option<String>,
 }
 
 impl Default for RemoteConfig {
     fn default() -> Self {
-        Self { timeout_seconds: 600.0, connect_seconds: 5.0, endpoints_file: None, token: None }
+        Self { timeout_seconds: 600.0, connect_seconds: 5.0, endpoints_file: None, token: None, server_key: None }
     }
 }
 
@@ -177,6 +183,8 @@ pub struct Servers {
     cfg: RemoteConfig,
     /// Monitors made so far: each needs an inproc address of its own.
     monitors: u64,
+    /// The servers' CURVE public key, read once from `cfg.server_key`.
+    server_key: Option<[u8; 32]>,
 }
 
 impl Servers {
@@ -186,6 +194,10 @@ impl Servers {
     /// tried again before every generation; none answering is an error.
     pub fn connect(endpoints: &[String], preset: &str, overrides: &toml::Table, per_server: usize, cfg: &RemoteConfig) -> Result<Self> {
         cfg.validate()?;
+        let server_key = match &cfg.server_key {
+            Some(k) => Some(cpggym_env::server::curve::server_key_arg(k).context("remote.server_key (--server-key)")?),
+            None => None,
+        };
         // The preset first, then the overrides over it, as the Python client sends them.
         let mut preset_only = toml::Table::new();
         preset_only.insert("preset".into(), toml::Value::String(preset.into()));
@@ -206,6 +218,7 @@ impl Servers {
             len: 0,
             cfg: cfg.clone(),
             monitors: 0,
+            server_key,
         };
         for ep in endpoints {
             s.learn(ep);
@@ -274,6 +287,14 @@ impl Servers {
         // the monitor says so, within seconds instead of at the reply timeout.
         sock.set_heartbeat_ivl(1000)?;
         sock.set_heartbeat_timeout(5000)?;
+        if let Some(server) = &self.server_key {
+            // A client key pair of its own for each connection: the server checks none
+            // (no allow-list), and a fresh one links nothing across runs.
+            let mine = zmq::CurveKeyPair::new().context("generating a CURVE client key pair")?;
+            sock.set_curve_serverkey(server).context("ZMQ_CURVE_SERVERKEY")?;
+            sock.set_curve_publickey(&mine.public_key).context("ZMQ_CURVE_PUBLICKEY")?;
+            sock.set_curve_secretkey(&mine.secret_key).context("ZMQ_CURVE_SECRETKEY")?;
+        }
         let addr = format!("inproc://cpggym-ga-monitor-{}", self.monitors);
         self.monitors += 1;
         sock.monitor(&addr, zmq::SocketEvent::DISCONNECTED as i32).context("monitoring the socket")?;
@@ -282,7 +303,12 @@ impl Servers {
         sock.connect(ep).with_context(|| format!("connecting {ep}"))?;
         let mut r = Remote { endpoint: ep.to_string(), sock, monitor, envs: Vec::new() };
         let connect = Duration::from_secs_f64(self.cfg.connect_seconds);
-        let greeting: HelloReply = r.request(&self.hello, connect)?;
+        let greeting: HelloReply = match r.request(&self.hello, connect) {
+            // A CURVE server whose key is not the one given drops the handshake: all the
+            // client sees is silence.
+            Err(e) if self.server_key.is_some() => return Err(e.context(format!("{ep}: no CURVE session (is --server-key this server's server.key?)"))),
+            other => other?,
+        };
         // A server of another protocol refuses hello itself; one that answered anyway
         // (accepting older clients) would still speak other messages.
         if greeting.protocol != PROTOCOL_VERSION {
@@ -432,7 +458,7 @@ mod tests {
             let hello = Request::decode(&frames[1]).unwrap();
             let Request::Hello(h) = hello else { panic!("first request not hello: {hello:?}") };
             assert_eq!(h.client.given().map(String::as_str), Some(CLIENT_NAME));
-            let reply = HelloReply { protocol: PROTOCOL_VERSION + 1, server: "cpggym-server 9.0.0".into(), capabilities: vec![], env_ids: vec![], max_message_bytes: 1 << 20, auth: Auth::None, curve_available: false, viewer: None };
+            let reply = HelloReply { protocol: PROTOCOL_VERSION + 1, server: "cpggym-server 9.0.0".into(), capabilities: vec![], env_ids: vec![], max_message_bytes: 1 << 20, auth: Auth::None, curve_available: false, curve: false, viewer: None };
             router.send_multipart([frames[0].clone(), Answer::Ok(reply).encode().unwrap()], 0).unwrap();
         });
         let e = match Servers::connect(std::slice::from_ref(&endpoint), "bioloid8-arm", &toml::Table::new(), 1, &RemoteConfig::default()) {

@@ -19,6 +19,9 @@ enum Command {
     SimBench(cli::bench::BenchArgs),
     /// Serve environments over ZeroMQ + MessagePack (see docs/protocol.md).
     Serve(ServeArgs),
+    /// Create a CURVE key pair for `serve --curve-keys DIR`: DIR/server.key (public, for
+    /// clients) and DIR/server.key_secret (mode 0600). Existing keys are never replaced.
+    Keygen(KeygenArgs),
     /// Run one seeded episode with seeded random actions and print a digest of it.
     Rollout(cli::rollout::RolloutArgs),
     /// Dynamixel bus tools (`dxl scan --port …`).
@@ -41,6 +44,12 @@ struct ServeArgs {
     /// bind. Also read from $CPGGYM_TOKEN.
     #[arg(long, env = "CPGGYM_TOKEN")]
     token: Option<String>,
+    /// Encrypt every link with CURVE, with the key pair in this directory (made by
+    /// `cpggym-server keygen DIR`): clients need DIR/server.key. A credential for a
+    /// non-loopback bind on its own; --token is checked as well if given. Also read from
+    /// $CPGGYM_CURVE_KEYS.
+    #[arg(long, env = "CPGGYM_CURVE_KEYS", value_name = "DIR")]
+    curve_keys: Option<std::path::PathBuf>,
     /// Reclaim sessions silent for this many seconds.
     #[arg(long, default_value_t = 300.0)]
     idle_timeout: f64,
@@ -90,6 +99,22 @@ struct ServeArgs {
     robot: cpggym_env::dynamixel::RobotFlags,
 }
 
+#[derive(clap::Args)]
+struct KeygenArgs {
+    /// Directory for the key files (created, mode 0700, if missing).
+    dir: std::path::PathBuf,
+}
+
+fn keygen(a: KeygenArgs) -> anyhow::Result<()> {
+    let pair = cpggym_env::server::curve::generate_into(&a.dir)?;
+    let public = a.dir.join(cpggym_env::server::curve::PUBLIC_FILE);
+    eprintln!("cpggym-server: wrote {} (give it to clients) and {} (keep it private)", public.display(), a.dir.join(cpggym_env::server::curve::SECRET_FILE).display());
+    eprintln!("cpggym-server: serve with `cpggym-server serve --curve-keys {}`", a.dir.display());
+    // The public key alone on stdout, for scripts.
+    println!("{}", pair.public_z85());
+    Ok(())
+}
+
 /// Writes `text` to `f` whole: through a temporary file, so a reader polling for it
 /// never sees half of it.
 fn write_ready(f: &std::path::Path, text: &str) -> anyhow::Result<()> {
@@ -113,6 +138,7 @@ fn serve(a: ServeArgs) -> anyhow::Result<()> {
     let mut cfg = cpggym_env::server::ServerConfig {
         bind: a.bind,
         token: a.token,
+        curve: a.curve_keys.as_deref().map(cpggym_env::server::curve::load_dir).transpose()?,
         idle_timeout: std::time::Duration::from_secs_f64(a.idle_timeout),
         max_message_bytes: a.max_message_bytes,
         exit_with_parent: a.exit_with_parent,
@@ -144,9 +170,13 @@ fn serve(a: ServeArgs) -> anyhow::Result<()> {
     let s = stop.clone();
     ctrlc::set_handler(move || s.store(true, std::sync::atomic::Ordering::SeqCst)).context("installing the Ctrl-C handler")?;
     cfg.stop = Some(stop);
+    let server_key = cfg.curve.as_ref().map(|k| k.public_z85());
     let mut server = cpggym_env::server::Server::bind(cfg)?;
     let ep = server.endpoint();
-    eprintln!("cpggym-server: serving on {ep}");
+    match &server_key {
+        Some(k) => eprintln!("cpggym-server: serving on {ep} (CURVE, server key {k})"),
+        None => eprintln!("cpggym-server: serving on {ep}"),
+    }
     if let Some(url) = server.viewer_url() {
         eprintln!("cpggym-server: live view at {url}");
         if let Some(f) = &a.viewer_ready_file {
@@ -166,6 +196,7 @@ fn main() {
         Command::SimBench(a) => cli::bench::run(a),
         Command::Rollout(a) => cli::rollout::run(a),
         Command::Serve(a) => serve(a),
+        Command::Keygen(a) => keygen(a),
         Command::Dxl { command } => cli::dxl::run(command),
         Command::DxlSim(a) => cli::dxl::sim(a),
         Command::Fidelity(a) => cli::fidelity::run(a),

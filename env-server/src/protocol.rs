@@ -602,8 +602,10 @@ impl Request {
 pub enum Auth {
     /// No credential (loopback and `ipc://` only).
     None,
-    /// A shared token in `hello`.
+    /// A shared token in `hello` (over CURVE too, if `curve`).
     Token,
+    /// CURVE alone: only a client that holds the server's public key gets through.
+    Curve,
 }
 
 /// The reply to `hello`.
@@ -623,6 +625,10 @@ pub struct HelloReply {
     pub auth: Auth,
     /// Whether this build could encrypt with CURVE.
     pub curve_available: bool,
+    /// Whether this link is encrypted: the server runs with `--curve-keys`. Absent from
+    /// older servers, so it reads as false.
+    #[serde(default)]
+    pub curve: bool,
     /// The live view's URL (`serve --viewer`), nil if the server has none. Absent from
     /// older servers, so it reads as nil.
     #[serde(default)]

@@ -1,6 +1,6 @@
 //! The flags that the GA-running subcommands share: a run config's values, overridden.
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use cpggym_agents::ga::GaConfig;
 use cpggym_agents::robust::Score;
 use cpggym_agents::run::RunConfig;
@@ -32,6 +32,11 @@ pub struct Overrides {
     /// (`remote.endpoints_file`): servers listed there join the run.
     #[arg(long)]
     pub endpoints_file: Option<PathBuf>,
+    /// The servers' CURVE public key (`remote.server_key`): the `server.key` file of
+    /// `cpggym-server keygen`, or its 40 Z85 characters, for servers run with
+    /// `serve --curve-keys`.
+    #[arg(long, value_name = "FILE|Z85")]
+    pub server_key: Option<String>,
     /// Longest wait for a server's reply before its episodes go to the other servers,
     /// in seconds (`remote.timeout_seconds`).
     #[arg(long)]
@@ -104,6 +109,14 @@ impl Overrides {
         }
         if let Some(f) = &self.endpoints_file {
             cfg.remote.endpoints_file = Some(f.clone());
+        }
+        if let Some(k) = &self.server_key {
+            // A file is kept by its absolute path: `resume` may run from another folder.
+            let file = Path::new(k);
+            cfg.remote.server_key = Some(match file.exists() {
+                true => std::fs::canonicalize(file).with_context(|| format!("--server-key {k}"))?.display().to_string(),
+                false => k.clone(),
+            });
         }
         if let Some(t) = self.remote_timeout {
             cfg.remote.timeout_seconds = t;

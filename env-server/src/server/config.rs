@@ -9,8 +9,14 @@ use std::time::Duration;
 pub struct ServerConfig {
     /// ZeroMQ endpoint to bind. Default `tcp://127.0.0.1:5555`.
     pub bind: String,
-    /// Shared access token checked in `hello`. Required to bind a non-loopback address.
+    /// Shared access token checked in `hello`. Binding a non-loopback address needs it
+    /// or `curve`. Default none.
     pub token: Option<String>,
+    /// The server's CURVE key pair ([`super::curve`]): the socket is then a CURVE server,
+    /// every link to it is encrypted, and only clients that hold its public key get
+    /// through. That is a credential for binding off loopback on its own; a `token` is
+    /// then checked as well. Default none (no encryption).
+    pub curve: Option<super::curve::KeyPair>,
     /// Sessions silent for longer are reclaimed with their envs. Default 300 s.
     pub idle_timeout: Duration,
     /// Largest accepted message (bytes); libzmq drops the connection of a peer that
@@ -60,6 +66,7 @@ impl Default for ServerConfig {
         Self {
             bind: "tcp://127.0.0.1:5555".into(),
             token: None,
+            curve: None,
             idle_timeout: Duration::from_secs(300),
             max_message_bytes: 16 << 20,
             max_envs_per_client: 256,

@@ -82,8 +82,13 @@ impl Server {
             capabilities: CAPABILITIES.iter().map(|c| c.to_string()).collect(),
             env_ids: ENV_IDS.iter().map(|(id, _)| id.to_string()).collect(),
             max_message_bytes: self.cfg.max_message_bytes,
-            auth: if self.cfg.token.is_some() { Auth::Token } else { Auth::None },
+            auth: match (&self.cfg.token, &self.cfg.curve) {
+                (Some(_), _) => Auth::Token,
+                (None, Some(_)) => Auth::Curve,
+                (None, None) => Auth::None,
+            },
             curve_available: self.curve,
+            curve: self.cfg.curve.is_some(),
             viewer: self.viewer_url(),
         }))
     }

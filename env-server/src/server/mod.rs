@@ -71,8 +71,11 @@ fn sock_err(what: &str, e: zmq::Error) -> anyhow::Error {
 impl Server {
     /// Binds the sockets and starts the workers.
     pub fn bind(cfg: ServerConfig) -> anyhow::Result<Self> {
-        if !is_local_endpoint(&cfg.bind) && cfg.token.is_none() {
-            anyhow::bail!("refusing to bind {} without an access credential: pass --token (clients then send it in hello)", cfg.bind);
+        if !is_local_endpoint(&cfg.bind) && cfg.token.is_none() && cfg.curve.is_none() {
+            anyhow::bail!("refusing to bind {} without an access credential: pass --curve-keys DIR (encrypted; clients then need the server's public key) and/or --token (clients then send it in hello)", cfg.bind);
+        }
+        if cfg.curve.is_some() && !curve::available() {
+            anyhow::bail!("--curve-keys: this build's libzmq has no CURVE (built without libsodium, see crates/zmq-curve)");
         }
         // Pinned before the first socket: libzmq starts its I/O thread then, and a new
         // thread inherits its creator's affinity. Workers get the original set back.
@@ -95,6 +98,12 @@ impl Server {
         router.set_rcvhwm(1000).map_err(|e| sock_err("ZMQ_RCVHWM", e))?;
         router.set_sndhwm(1000).map_err(|e| sock_err("ZMQ_SNDHWM", e))?;
         router.set_linger(0).map_err(|e| sock_err("ZMQ_LINGER", e))?;
+        if let Some(keys) = &cfg.curve {
+            // Before bind: libzmq takes the mechanism of a listener from the options it
+            // had when it was bound.
+            router.set_curve_server(true).map_err(|e| sock_err("ZMQ_CURVE_SERVER", e))?;
+            router.set_curve_secretkey(&keys.secret).map_err(|e| sock_err("ZMQ_CURVE_SECRETKEY", e))?;
+        }
         router.bind(&cfg.bind).map_err(|e| sock_err(&format!("binding {}", cfg.bind), e))?;
         let done = ctx.socket(zmq::PULL).map_err(|e| sock_err("PULL socket", e))?;
         done.bind(DONE_ENDPOINT).map_err(|e| sock_err("inproc bind", e))?;
