@@ -516,4 +516,60 @@ mod tests {
         }
         assert!(text.contains("resume"), "{text}");
     }
+
+    /// A real server with CURVE on loopback, stopped when the test ends.
+    struct CurveServer {
+        endpoint: String,
+        stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+        thread: Option<std::thread::JoinHandle<()>>,
+    }
+
+    impl CurveServer {
+        fn start(keys: cpggym_env::server::curve::KeyPair) -> Self {
+            let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+            let cfg = cpggym_env::server::ServerConfig { bind: "tcp://127.0.0.1:*".into(), curve: Some(keys), workers: 1, stop: Some(stop.clone()), ..Default::default() };
+            let mut server = cpggym_env::server::Server::bind(cfg).unwrap();
+            let endpoint = server.endpoint();
+            let thread = std::thread::spawn(move || server.run().unwrap());
+            Self { endpoint, stop, thread: Some(thread) }
+        }
+    }
+
+    impl Drop for CurveServer {
+        fn drop(&mut self) {
+            self.stop.store(true, std::sync::atomic::Ordering::SeqCst);
+            if let Some(t) = self.thread.take() {
+                let _ = t.join();
+            }
+        }
+    }
+
+    #[test]
+    fn over_curve_the_right_server_key_connects_and_a_wrong_one_gets_a_bounded_error() {
+        use cpggym_env::server::curve::{z85, KeyPair};
+        let keys = KeyPair::generate().unwrap();
+        let server = CurveServer::start(keys.clone());
+        let eps = [server.endpoint.clone()];
+        let mut overrides = toml::Table::new();
+        overrides.insert("episode_seconds".into(), toml::Value::Float(0.5));
+        let wrong = RemoteConfig { connect_seconds: 1.0, server_key: Some(KeyPair::generate().unwrap().public_z85()), ..RemoteConfig::default() };
+        let t = Instant::now();
+        let e = match Servers::connect(&eps, "bioloid8-arm", &overrides, 1, &wrong) {
+            Ok(_) => panic!("a wrong server key got through"),
+            Err(e) => format!("{e:#}"),
+        };
+        assert!(t.elapsed() < Duration::from_secs(10), "the refusal took {:?}", t.elapsed());
+        assert!(e.contains("no CURVE session") && e.contains(&server.endpoint), "{e}");
+        // Without a key (plain ZMTP) the CURVE server is silent too.
+        let plain = RemoteConfig { connect_seconds: 1.0, ..RemoteConfig::default() };
+        assert!(Servers::connect(&eps, "bioloid8-arm", &overrides, 1, &plain).is_err(), "a client without CURVE got through");
+        // The server serves the right key after both: a generation's worth of episodes.
+        let right = RemoteConfig { connect_seconds: 5.0, server_key: Some(z85(&keys.public)), ..RemoteConfig::default() };
+        let mut s = Servers::connect(&eps, "bioloid8-arm", &overrides, 2, &right).unwrap();
+        let n = s.genome_len();
+        let genomes = vec![vec![0.5; n], vec![0.25; n]];
+        let got = s.evaluate_worlds(&genomes, &[7]).unwrap();
+        assert_eq!(got.len(), 2);
+        assert!(got.iter().all(|e| e.fitness.is_finite()), "{got:?}");
+    }
 }

@@ -7,20 +7,56 @@ import os
 import select
 import struct
 import time
-from typing import Any, Callable, Optional
+from pathlib import Path
+from typing import Any, Callable, Optional, Union
 
 import msgpack
 import numpy as np
 import zmq
 
 from ._version import __version__
-from .errors import ServerError, ServerUnavailable
+from .errors import CpggymError, ServerError, ServerUnavailable
 
 # The wire protocol's version (docs/protocol.md), which hello checks on both sides. It
 # changes only when the messages do; the package version (one for the workspace, the
 # wheel and the server's --version) rides along in hello's free-text names.
 PROTOCOL_VERSION = 1
 CLIENT_NAME = f"cpggym-python {__version__}"
+
+
+# The Z85 alphabet (ZeroMQ RFC 32), in which CURVE keys are written as 40 characters.
+_Z85 = frozenset("0123456789abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ.-:+=^!/*?&<>()[]{}@%$#")
+
+
+def _z85_key(text: str, where: str) -> bytes:
+    text = text.strip().strip('"')
+    if len(text) != 40 or not set(text) <= _Z85:
+        raise CpggymError(f"{where}: a CURVE key is 40 Z85 characters, got {len(text)} characters"
+                          + ("" if set(text) <= _Z85 else " with some outside Z85"))
+    return text.encode("ascii")
+
+
+def load_server_key(server_key: Union[str, os.PathLike]) -> bytes:
+    """A server's CURVE public key (Z85 bytes) from its 40 Z85 characters or a key file:
+    the ``server.key`` that ``cpggym-server keygen`` writes, another CZMQ or pyzmq
+    certificate (``public-key = "…"``), or one bare Z85 line. A missing or malformed file
+    is a :class:`CpggymError` naming it."""
+    text = os.fspath(server_key)
+    path = Path(text)
+    if len(text) == 40 and not path.exists():
+        return _z85_key(text, "server_key")
+    try:
+        lines = [ln.strip() for ln in path.read_text().splitlines()]
+    except (OSError, UnicodeDecodeError) as e:
+        raise CpggymError(f"server_key {text!r} is neither a readable key file nor 40 Z85 characters: {e}") from None
+    lines = [ln for ln in lines if ln and not ln.startswith("#")]
+    for ln in lines:
+        key, eq, value = ln.partition("=")
+        if eq and key.strip() == "public-key":
+            return _z85_key(value, f"the CURVE key file {path}")
+    if len(lines) == 1 and "=" not in lines[0]:
+        return _z85_key(lines[0], f"the CURVE key file {path}")
+    raise CpggymError(f"the CURVE key file {path} has no `public-key = \"…\"` line and is not one bare Z85 key")
 
 
 def f32_bin(x) -> bytes:
@@ -174,16 +210,32 @@ class Connection(_Session):
 
     def __init__(self, endpoint: str, timeout: float = 120.0, token: Optional[str] = None,
                  alive: Optional[Callable[[], Optional[str]]] = None, hello_timeout: float = 10.0,
-                 context: Optional[zmq.Context] = None, pin: Any = None):
+                 context: Optional[zmq.Context] = None, pin: Any = None,
+                 server_key: Optional[Union[str, os.PathLike]] = None):
         """``context``, if given, is owned by the connection and terminated on close;
-        ``pin`` (a :class:`~cpggym.server.ThreadPin`) is released on close."""
+        ``pin`` (a :class:`~cpggym.server.ThreadPin`) is released on close.
+
+        ``server_key`` (a server started with ``--curve-keys``: its public key, as 40 Z85
+        characters or the path of its ``server.key``) encrypts the link with CURVE, with
+        a client key pair made for this connection. A server with another key drops the
+        handshake, so that shows as no answer to ``hello`` within ``hello_timeout``."""
         self._setup(endpoint, timeout, token, alive, pin)
+        self._server_key = load_server_key(server_key) if server_key is not None else None
+        if self._server_key is not None and not zmq.has("curve"):
+            raise CpggymError(f"server_key: this pyzmq's libzmq {zmq.zmq_version()} has no CURVE")
         self._own_ctx = context is not None
         self._ctx = context if context is not None else zmq.Context.instance()
         self._sock: Optional[zmq.Socket] = None
         self._open()
         try:
             self._hello(hello_timeout)
+        except ServerUnavailable as e:
+            self.close()
+            if self._server_key is None:
+                raise
+            raise ServerUnavailable(f"{e.message}: over CURVE that is what a wrong server_key "
+                                    "looks like (the server drops the handshake), or the server is down or not "
+                                    "started with --curve-keys", self.endpoint) from None
         except Exception:
             self.close()
             raise
@@ -193,6 +245,11 @@ class Connection(_Session):
             self._sock.close(linger=0)
         s = self._ctx.socket(zmq.DEALER)
         s.setsockopt(zmq.LINGER, 0)
+        if self._server_key is not None:
+            public, secret = zmq.curve_keypair()
+            s.curve_serverkey = self._server_key
+            s.curve_publickey = public
+            s.curve_secretkey = secret
         s.connect(self.endpoint)
         self._sock = s
 

@@ -21,8 +21,14 @@ class ServerError(CpggymError):
 
 
 class ServerUnavailable(CpggymError):
-    """The server did not answer within the timeout, or its process died."""
+    """The server did not answer within the timeout, or its process died.
+
+    Attributes:
+        message: what happened, without the endpoint.
+        endpoint: the server's endpoint.
+    """
 
     def __init__(self, message: str, endpoint: str):
         super().__init__(f"{message} (server {endpoint})")
+        self.message = message
         self.endpoint = endpoint
