@@ -306,7 +306,7 @@ impl Servers {
         let greeting: HelloReply = match r.request(&self.hello, connect) {
             // A CURVE server whose key is not the one given drops the handshake: all the
             // client sees is silence.
-            Err(e) if self.server_key.is_some() => return Err(e.context(format!("{ep}: no CURVE session (is --server-key this server's server.key?)"))),
+            Err(e) if self.server_key.is_some() => return Err(e.context("no CURVE session (is --server-key this server's server.key, and does it serve with --curve-keys?)")),
             other => other?,
         };
         // A server of another protocol refuses hello itself; one that answered anyway
