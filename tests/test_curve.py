@@ -276,3 +276,51 @@ def test_the_ga_evolves_over_curve_and_a_wrong_key_is_a_clear_error(curve_server
     assert bad.returncode != 0 and "no CURVE session" in bad.stderr, bad.stderr[-3000:]
     assert time.monotonic() - t < 60
     assert curve_server.alive()
+
+
+def test_an_allow_list_admits_listed_clients_only(keys, tmp_path):
+    clients = tmp_path / "clients"
+    keygen_named = lambda d, name: subprocess.run([server_binary(), "keygen", str(d), "--name", name],  # noqa: E731
+                                                  capture_output=True, text=True, timeout=30)
+    assert keygen_named(clients, "alice").returncode == 0
+    mine = tmp_path / "mine"
+    assert keygen_named(mine, "alice").returncode == 0 and keygen_named(mine, "mallory").returncode == 0
+    # The server lists alice's public certificate only (the one in `clients`).
+    s = RunningServer("--curve-keys", str(keys), "--curve-clients", str(clients), "--workers", "1", "--verbose")
+    try:
+        c = Connection(s.endpoint, server_key=keys / "server.key", client_key=clients / "alice.key_secret")
+        assert c.server_info["curve"] is True
+        c.close()
+        for who in (mine / "alice.key_secret", mine / "mallory.key_secret", None):
+            t = time.monotonic()
+            with pytest.raises(ServerUnavailable, match="curve-clients"):
+                Connection(s.endpoint, server_key=keys / "server.key", client_key=who, hello_timeout=1.5)
+            assert time.monotonic() - t < 6
+        assert s.alive()
+        env = gymnasium.make("cpggym/BioloidCPG-v0", endpoint=s.endpoint, server_key=keys / "server.key",
+                             client_key=clients / "alice.key_secret", **FAST)
+        env.reset(seed=1)
+        env.step(env.action_space.sample())
+        env.close()
+        ok = subprocess.run([ga_binary(), "evolve", "--endpoint", s.endpoint, "--server-key", str(keys / "server.key"),
+                             "--client-key", str(clients / "alice.key_secret"), "--out", str(tmp_path / "run"), *GA],
+                            capture_output=True, text=True, timeout=300)
+        assert ok.returncode == 0, ok.stderr[-3000:]
+        bad = subprocess.run([ga_binary(), "evolve", "--endpoint", s.endpoint, "--server-key", str(keys / "server.key"),
+                              "--client-key", str(mine / "mallory.key_secret"), "--out", str(tmp_path / "bad"), *GA],
+                             capture_output=True, text=True, timeout=120)
+        assert bad.returncode != 0 and "no CURVE session" in bad.stderr, bad.stderr[-3000:]
+    finally:
+        s.stop()
+    assert b"not in --curve-clients" in s.proc.stderr.read()
+    with pytest.raises(CpggymError, match="no secret-key"):
+        Connection(s.endpoint, server_key=keys / "server.key", client_key=clients / "alice.key")
+    # An allow-list without CURVE, or with no keys in it, is refused at start.
+    lone = subprocess.run([server_binary(), "serve", "--curve-clients", str(clients)], capture_output=True, text=True,
+                          timeout=20)
+    assert lone.returncode != 0 and "--curve-keys" in lone.stderr
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    none = subprocess.run([server_binary(), "serve", "--curve-keys", str(keys), "--curve-clients", str(empty)],
+                          capture_output=True, text=True, timeout=20)
+    assert none.returncode == 2 and "no *.key" in none.stderr, none.stderr

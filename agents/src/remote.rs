@@ -50,11 +50,17 @@ pub struct RemoteConfig {
     /// run's config (a resumed run connects the same way). Default none.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub server_key: Option<String>,
+    /// With `server_key`, for servers with an allow-list (`serve --curve-clients`): this
+    /// client's own secret certificate (`NAME.key_secret` from `cpggym-server keygen
+    /// DIR --name NAME`), used on every connection instead of a fresh key pair. The
+    /// config keeps the path, never the key. Default none.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub client_key: Option<PathBuf>,
 }
 
 impl Default for RemoteConfig {
     fn default() -> Self {
-        Self { timeout_seconds: 600.0, connect_seconds: 5.0, endpoints_file: None, token: None, server_key: None }
+        Self { timeout_seconds: 600.0, connect_seconds: 5.0, endpoints_file: None, token: None, server_key: None, client_key: None }
     }
 }
 
@@ -185,6 +191,8 @@ pub struct Servers {
     monitors: u64,
     /// The servers' CURVE public key, read once from `cfg.server_key`.
     server_key: Option<[u8; 32]>,
+    /// This client's CURVE key pair, read once from `cfg.client_key`.
+    client_key: Option<cpggym_env::server::curve::KeyPair>,
 }
 
 impl Servers {
@@ -197,6 +205,11 @@ impl Servers {
         let server_key = match &cfg.server_key {
             Some(k) => Some(cpggym_env::server::curve::server_key_arg(k).context("remote.server_key (--server-key)")?),
             None => None,
+        };
+        let client_key = match (&cfg.client_key, &server_key) {
+            (Some(_), None) => bail!("remote.client_key (--client-key) needs remote.server_key (--server-key): it is the client's half of a CURVE link"),
+            (Some(p), Some(_)) => Some(cpggym_env::server::curve::read_key_pair(p).context("remote.client_key (--client-key)")?),
+            (None, _) => None,
         };
         // The preset first, then the overrides over it, as the Python client sends them.
         let mut preset_only = toml::Table::new();
@@ -219,6 +232,7 @@ impl Servers {
             cfg: cfg.clone(),
             monitors: 0,
             server_key,
+            client_key,
         };
         for ep in endpoints {
             s.learn(ep);
@@ -288,12 +302,18 @@ impl Servers {
         sock.set_heartbeat_ivl(1000)?;
         sock.set_heartbeat_timeout(5000)?;
         if let Some(server) = &self.server_key {
-            // A client key pair of its own for each connection: the server checks none
-            // (no allow-list), and a fresh one links nothing across runs.
-            let mine = zmq::CurveKeyPair::new().context("generating a CURVE client key pair")?;
+            // The client's own key pair for an allow-list; else a fresh one for each
+            // connection, which links nothing across runs.
+            let (public, secret) = match &self.client_key {
+                Some(k) => (k.public, k.secret),
+                None => {
+                    let mine = zmq::CurveKeyPair::new().context("generating a CURVE client key pair")?;
+                    (mine.public_key, mine.secret_key)
+                }
+            };
             sock.set_curve_serverkey(server).context("ZMQ_CURVE_SERVERKEY")?;
-            sock.set_curve_publickey(&mine.public_key).context("ZMQ_CURVE_PUBLICKEY")?;
-            sock.set_curve_secretkey(&mine.secret_key).context("ZMQ_CURVE_SECRETKEY")?;
+            sock.set_curve_publickey(&public).context("ZMQ_CURVE_PUBLICKEY")?;
+            sock.set_curve_secretkey(&secret).context("ZMQ_CURVE_SECRETKEY")?;
         }
         let addr = format!("inproc://cpggym-ga-monitor-{}", self.monitors);
         self.monitors += 1;
@@ -306,7 +326,7 @@ impl Servers {
         let greeting: HelloReply = match r.request(&self.hello, connect) {
             // A CURVE server whose key is not the one given drops the handshake: all the
             // client sees is silence.
-            Err(e) if self.server_key.is_some() => return Err(e.context("no CURVE session (is --server-key this server's server.key, and does it serve with --curve-keys?)")),
+            Err(e) if self.server_key.is_some() => return Err(e.context("no CURVE session (is --server-key this server's server.key, does it serve with --curve-keys, and, with --curve-clients, is --client-key on its list?)")),
             other => other?,
         };
         // A server of another protocol refuses hello itself; one that answered anyway

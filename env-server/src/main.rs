@@ -50,6 +50,12 @@ struct ServeArgs {
     /// $CPGGYM_CURVE_KEYS.
     #[arg(long, env = "CPGGYM_CURVE_KEYS", value_name = "DIR")]
     curve_keys: Option<std::path::PathBuf>,
+    /// With --curve-keys: admit only these clients, a directory of their public
+    /// certificates (`*.key`, from `cpggym-server keygen DIR --name NAME`) or one such
+    /// file. Clients then connect with their own key pair (`client_key=` in Python,
+    /// `cpggym-ga --client-key`).
+    #[arg(long, value_name = "PATH", requires = "curve_keys")]
+    curve_clients: Option<std::path::PathBuf>,
     /// Reclaim sessions silent for this many seconds.
     #[arg(long, default_value_t = 300.0)]
     idle_timeout: f64,
@@ -103,13 +109,21 @@ struct ServeArgs {
 struct KeygenArgs {
     /// Directory for the key files (created, mode 0700, if missing).
     dir: std::path::PathBuf,
+    /// The files' name: NAME.key and NAME.key_secret. `server` for a server; another
+    /// name for a client of an allow-list (`serve --curve-clients`).
+    #[arg(long, default_value = "server")]
+    name: String,
 }
 
 fn keygen(a: KeygenArgs) -> anyhow::Result<()> {
-    let pair = cpggym_env::server::curve::generate_into(&a.dir)?;
-    let public = a.dir.join(cpggym_env::server::curve::PUBLIC_FILE);
-    eprintln!("cpggym-server: wrote {} (give it to clients) and {} (keep it private)", public.display(), a.dir.join(cpggym_env::server::curve::SECRET_FILE).display());
-    eprintln!("cpggym-server: serve with `cpggym-server serve --curve-keys {}`", a.dir.display());
+    let pair = cpggym_env::server::curve::generate_into(&a.dir, &a.name)?;
+    let (public, secret) = (a.dir.join(format!("{}.key", a.name)), a.dir.join(format!("{}.key_secret", a.name)));
+    if a.name == "server" {
+        eprintln!("cpggym-server: wrote {} (give it to clients) and {} (keep it private)", public.display(), secret.display());
+        eprintln!("cpggym-server: serve with `cpggym-server serve --curve-keys {}`", a.dir.display());
+    } else {
+        eprintln!("cpggym-server: wrote {} (put it in the server's --curve-clients directory) and {} (the client's own: client_key=, --client-key)", public.display(), secret.display());
+    }
     // The public key alone on stdout, for scripts.
     println!("{}", pair.public_z85());
     Ok(())
@@ -139,6 +153,7 @@ fn serve(a: ServeArgs) -> anyhow::Result<()> {
         bind: a.bind,
         token: a.token,
         curve: a.curve_keys.as_deref().map(cpggym_env::server::curve::load_dir).transpose()?,
+        curve_clients: a.curve_clients.as_deref().map(cpggym_env::server::curve::read_client_keys).transpose()?,
         idle_timeout: std::time::Duration::from_secs_f64(a.idle_timeout),
         max_message_bytes: a.max_message_bytes,
         exit_with_parent: a.exit_with_parent,

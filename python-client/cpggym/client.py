@@ -59,6 +59,21 @@ def load_server_key(server_key: Union[str, os.PathLike]) -> bytes:
     raise CpggymError(f"the CURVE key file {path} has no `public-key = \"…\"` line and is not one bare Z85 key")
 
 
+def load_client_key(client_key: Union[str, os.PathLike]) -> tuple:
+    """A client's own CURVE key pair ``(public, secret)``, Z85 bytes, from its secret
+    certificate (``NAME.key_secret`` of ``cpggym-server keygen DIR --name NAME``), for a
+    server that admits only listed clients (``serve --curve-clients``)."""
+    import zmq.auth
+    path = Path(os.fspath(client_key))
+    try:
+        public, secret = zmq.auth.load_certificate(str(path))
+    except (OSError, ValueError, UnicodeDecodeError) as e:
+        raise CpggymError(f"client_key {path}: not a readable CURVE certificate: {e}") from None
+    if secret is None:
+        raise CpggymError(f"client_key {path} has no secret-key: give the NAME.key_secret file, not NAME.key")
+    return _z85_key(public.decode("ascii"), f"client_key {path}"), _z85_key(secret.decode("ascii"), f"client_key {path}")
+
+
 def f32_bin(x) -> bytes:
     """Little-endian float32 bytes of an array, as the protocol carries arrays."""
     return np.ascontiguousarray(x, dtype="<f4").tobytes()
@@ -211,16 +226,22 @@ class Connection(_Session):
     def __init__(self, endpoint: str, timeout: float = 120.0, token: Optional[str] = None,
                  alive: Optional[Callable[[], Optional[str]]] = None, hello_timeout: float = 10.0,
                  context: Optional[zmq.Context] = None, pin: Any = None,
-                 server_key: Optional[Union[str, os.PathLike]] = None):
+                 server_key: Optional[Union[str, os.PathLike]] = None,
+                 client_key: Optional[Union[str, os.PathLike]] = None):
         """``context``, if given, is owned by the connection and terminated on close;
         ``pin`` (a :class:`~cpggym.server.ThreadPin`) is released on close.
 
         ``server_key`` (a server started with ``--curve-keys``: its public key, as 40 Z85
         characters or the path of its ``server.key``) encrypts the link with CURVE, with
         a client key pair made for this connection. A server with another key drops the
-        handshake, so that shows as no answer to ``hello`` within ``hello_timeout``."""
+        handshake, so that shows as no answer to ``hello`` within ``hello_timeout``.
+        ``client_key`` (with ``server_key``, for a server with ``--curve-clients``) is this
+        client's secret certificate, used instead of a fresh key pair."""
         self._setup(endpoint, timeout, token, alive, pin)
         self._server_key = load_server_key(server_key) if server_key is not None else None
+        if client_key is not None and server_key is None:
+            raise ValueError("client_key is the client's half of a CURVE link: it needs server_key")
+        self._client_key = load_client_key(client_key) if client_key is not None else None
         if self._server_key is not None and not zmq.has("curve"):
             raise CpggymError(f"server_key: this pyzmq's libzmq {zmq.zmq_version()} has no CURVE")
         self._own_ctx = context is not None
@@ -234,8 +255,9 @@ class Connection(_Session):
             if self._server_key is None:
                 raise
             raise ServerUnavailable(f"{e.message}: over CURVE that is what a wrong server_key "
-                                    "looks like (the server drops the handshake), or the server is down or not "
-                                    "started with --curve-keys", self.endpoint) from None
+                                    "looks like (the server drops the handshake), as does a client_key not on its "
+                                    "--curve-clients list, or the server is down or not started with --curve-keys",
+                                    self.endpoint) from None
         except Exception:
             self.close()
             raise
@@ -246,7 +268,7 @@ class Connection(_Session):
         s = self._ctx.socket(zmq.DEALER)
         s.setsockopt(zmq.LINGER, 0)
         if self._server_key is not None:
-            public, secret = zmq.curve_keypair()
+            public, secret = self._client_key or zmq.curve_keypair()
             s.curve_serverkey = self._server_key
             s.curve_publickey = public
             s.curve_secretkey = secret

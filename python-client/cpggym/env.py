@@ -58,7 +58,8 @@ def frame_from_reply(r: Dict[str, Any]) -> np.ndarray:
 
 
 def open_server(endpoint: Optional[str], timeout: float, server_path: Optional[str], token: Optional[str],
-                pin: Any = None, transport: str = "auto", viewer: bool = False, server_key: Any = None):
+                pin: Any = None, transport: str = "auto", viewer: bool = False, server_key: Any = None,
+                client_key: Any = None):
     """A connection to `endpoint`, or to a private embedded server when it is None.
 
     An embedded server's I/O thread and the calling thread share one CPU (``pin``, see
@@ -68,13 +69,13 @@ def open_server(endpoint: Optional[str], timeout: float, server_path: Optional[s
     between threads on one CPU is the fastest link; ZeroMQ otherwise. Other clients
     reach an embedded server at its ``endpoint`` over ZeroMQ either way. ``server_key``
     (with an ``endpoint`` only) is the server's CURVE public key: see
-    :class:`~cpggym.client.Connection`.
+    :class:`~cpggym.client.Connection`, as is ``client_key``.
     """
     if transport not in TRANSPORTS:
         raise ValueError(f"transport must be one of {TRANSPORTS}, got {transport!r}")
     if endpoint is not None and transport == "pipe":
         raise ValueError("transport='pipe' is for a private server: it cannot be used with an endpoint")
-    if server_key is not None and endpoint is None:
+    if (server_key is not None or client_key is not None) and endpoint is None:
         raise ValueError("server_key is the CURVE key of a running server: it needs an endpoint (a private server "
                          "is on this machine and needs none)")
     if transport == "pipe" and os.name != "posix":
@@ -100,7 +101,7 @@ def open_server(endpoint: Optional[str], timeout: float, server_path: Optional[s
             conn = Connection(endpoint, timeout=timeout, token=token, alive=server.dead, context=zmq.Context(), pin=thread_pin)
         else:
             conn = Connection(endpoint, timeout=timeout, token=token, alive=server.dead if server else None,
-                              server_key=server_key)
+                              server_key=server_key, client_key=client_key)
     except Exception:
         if thread_pin is not None:
             thread_pin.release()
@@ -119,7 +120,8 @@ class CpggymEnv(gym.Env):
     ``genome``, ``input_model``, ``tonic``, ``episode_seconds``, ``control_hz``,
     ``servo``, ``friction``, or ``preset``. ``endpoint`` connects to a running server
     (``server_key``: its CURVE public key, the Z85 text or the path of the ``server.key``
-    of ``cpggym-server keygen``, for a server run with ``--curve-keys``);
+    of ``cpggym-server keygen``, for a server run with ``--curve-keys``; ``client_key``:
+    this client's ``NAME.key_secret``, for one that also has ``--curve-clients``);
     without it a private one is started and stopped on :meth:`close`, and (Linux) this
     thread shares one CPU with that server's I/O thread while the env is open: ``pin``
     is None (auto, ``CPGGYM_PIN=0`` disables), False, or a CPU number. ``transport``
@@ -138,14 +140,15 @@ class CpggymEnv(gym.Env):
     def __init__(self, mode: str = "cpg", endpoint: Optional[str] = None, timeout: float = 120.0,
                  server_path: Optional[str] = None, token: Optional[str] = None, render_mode: Optional[str] = None,
                  pin: Any = None, transport: str = "auto", render_size: Tuple[int, int] = (480, 360),
-                 server_key: Any = None, **kwargs: Any):
+                 server_key: Any = None, client_key: Any = None, **kwargs: Any):
         if mode not in ENV_IDS:
             raise ValueError(f"mode must be one of {sorted(ENV_IDS)}, got {mode!r}")
         check_render_mode(render_mode)
         self.render_mode = render_mode
         self.render_size = (int(render_size[0]), int(render_size[1]))
         self._server, self._conn = open_server(endpoint, timeout, server_path, token, pin, transport,
-                                               viewer=render_mode == "human", server_key=server_key)
+                                               viewer=render_mode == "human", server_key=server_key,
+                                               client_key=client_key)
         self.endpoint = self._conn.endpoint
         self.viewer_url: Optional[str] = None
         if render_mode == "human" and not (self._conn.server_info or {}).get("viewer"):

@@ -24,13 +24,14 @@ class _Batch:
     def __init__(self, mode: str, num_envs: int, endpoint: Optional[str], timeout: float,
                  server_path: Optional[str], token: Optional[str], kwargs: Dict[str, Any], pin: Any = None,
                  transport: str = "auto", render_mode: Optional[str] = None, render_size: Tuple[int, int] = (480, 360),
-                 server_key: Any = None):
+                 server_key: Any = None, client_key: Any = None):
         if num_envs < 1:
             raise ValueError("num_envs must be at least 1")
         check_render_mode(render_mode, VEC_RENDER_MODES)
         self.render_mode = render_mode
         self.render_size = (int(render_size[0]), int(render_size[1]))
-        self.server, self.conn = open_server(endpoint, timeout, server_path, token, pin, transport, server_key=server_key)
+        self.server, self.conn = open_server(endpoint, timeout, server_path, token, pin, transport,
+                                             server_key=server_key, client_key=client_key)
         try:
             specs = [self.conn.request({"cmd": "make", "env_id": ENV_IDS[mode], "kwargs": kwargs}) for _ in range(num_envs)]
         except Exception:
@@ -84,7 +85,7 @@ class _Fleet:
 
     def __init__(self, mode: str, num_envs: int, endpoints: Sequence[str], timeout: float, server_path: Optional[str],
                  token: Optional[str], kwargs: Dict[str, Any], render_mode: Optional[str], render_size: Tuple[int, int],
-                 server_key: Any = None):
+                 server_key: Any = None, client_key: Any = None):
         s = len(endpoints)
         if num_envs < s:
             raise ValueError(f"{num_envs} envs over {s} servers: give each server at least one env")
@@ -93,7 +94,7 @@ class _Fleet:
         try:
             for ep, n in zip(endpoints, counts):
                 self.batches.append(_Batch(mode, n, ep, timeout, server_path, token, kwargs, render_mode=render_mode,
-                                           render_size=render_size, server_key=server_key))
+                                           render_size=render_size, server_key=server_key, client_key=client_key))
         except Exception:
             self.shutdown()
             raise
@@ -144,7 +145,7 @@ class _Fleet:
 
 def _open(mode: str, num_envs: int, endpoint: Any, timeout: float, server_path: Optional[str], token: Optional[str],
           kwargs: Dict[str, Any], pin: Any, transport: str, render_mode: Optional[str], render_size: Tuple[int, int],
-          server_key: Any = None):
+          server_key: Any = None, client_key: Any = None):
     """One server's batch, or, for a list of endpoints, a fleet over them (``server_key``:
     their CURVE public key, one for all of them)."""
     if endpoint is not None and not isinstance(endpoint, str):
@@ -153,10 +154,11 @@ def _open(mode: str, num_envs: int, endpoint: Any, timeout: float, server_path: 
             raise ValueError("an empty list of endpoints")
         if len(eps) > 1:
             check_render_mode(render_mode, VEC_RENDER_MODES)
-            return _Fleet(mode, num_envs, eps, timeout, server_path, token, kwargs, render_mode, render_size, server_key)
+            return _Fleet(mode, num_envs, eps, timeout, server_path, token, kwargs, render_mode, render_size, server_key,
+                          client_key)
         endpoint = eps[0]
     b = _Batch(mode, num_envs, endpoint, timeout, server_path, token, kwargs, pin, transport, render_mode, render_size,
-               server_key)
+               server_key, client_key)
     b.endpoint = b.conn.endpoint
     return b
 
@@ -187,12 +189,12 @@ try:
         def __init__(self, env_id: str = "cpggym/BioloidCPG-v0", num_envs: int = 4, endpoint: Optional[str] = None,
                      timeout: float = 120.0, server_path: Optional[str] = None, token: Optional[str] = None,
                      pin: Any = None, transport: str = "auto", render_mode: Optional[str] = None,
-                     render_size: Tuple[int, int] = (480, 360), server_key: Any = None, **kwargs: Any):
+                     render_size: Tuple[int, int] = (480, 360), server_key: Any = None, client_key: Any = None, **kwargs: Any):
             mode = {v: k for k, v in ENV_IDS.items()}.get(env_id)
             if mode is None:
                 raise ValueError(f"unknown env id {env_id!r} (known: {sorted(ENV_IDS.values())})")
             self._b = _open(mode, num_envs, endpoint, timeout, server_path, token, kwargs, pin, transport,
-                            render_mode, render_size, server_key)
+                            render_mode, render_size, server_key, client_key)
             self.endpoint = self._b.endpoint
             super().__init__(num_envs, self._b.observation_space, self._b.action_space)
             self._actions = None
@@ -250,9 +252,9 @@ class CpggymVectorEnv(gym.vector.VectorEnv):
     def __init__(self, mode: str = "cpg", num_envs: int = 4, endpoint: Optional[str] = None, timeout: float = 120.0,
                  server_path: Optional[str] = None, token: Optional[str] = None, pin: Any = None,
                  transport: str = "auto", render_mode: Optional[str] = None, render_size: Tuple[int, int] = (480, 360),
-                 server_key: Any = None, **kwargs: Any):
+                 server_key: Any = None, client_key: Any = None, **kwargs: Any):
         self._b = _open(mode, num_envs, endpoint, timeout, server_path, token, kwargs, pin, transport,
-                        render_mode, render_size, server_key)
+                        render_mode, render_size, server_key, client_key)
         self.render_mode = render_mode
         self.metadata = {**type(self).metadata, "render_modes": VEC_RENDER_MODES, "render_fps": render_fps(mode, self._b.dt)}
         self.num_envs = num_envs

@@ -37,6 +37,10 @@ pub struct Overrides {
     /// `serve --curve-keys`.
     #[arg(long, value_name = "FILE|Z85")]
     pub server_key: Option<String>,
+    /// This client's secret certificate (`NAME.key_secret`), for servers that admit only
+    /// listed clients (`serve --curve-clients`); `remote.client_key`.
+    #[arg(long, value_name = "FILE")]
+    pub client_key: Option<PathBuf>,
     /// Longest wait for a server's reply before its episodes go to the other servers,
     /// in seconds (`remote.timeout_seconds`).
     #[arg(long)]
@@ -117,6 +121,9 @@ impl Overrides {
                 true => std::fs::canonicalize(file).with_context(|| format!("--server-key {k}"))?.display().to_string(),
                 false => k.clone(),
             });
+        }
+        if let Some(k) = &self.client_key {
+            cfg.remote.client_key = Some(std::fs::canonicalize(k).with_context(|| format!("--client-key {}", k.display()))?);
         }
         if let Some(t) = self.remote_timeout {
             cfg.remote.timeout_seconds = t;

@@ -17,6 +17,10 @@ pub struct ServerConfig {
     /// through. That is a credential for binding off loopback on its own; a `token` is
     /// then checked as well. Default none (no encryption).
     pub curve: Option<super::curve::KeyPair>,
+    /// With `curve`: the client public keys allowed in (checked by ZAP, see
+    /// [`super::curve::Zap`]); any other client's handshake fails. Default none: every
+    /// client that knows the server's public key gets in.
+    pub curve_clients: Option<Vec<[u8; 32]>>,
     /// Sessions silent for longer are reclaimed with their envs. Default 300 s.
     pub idle_timeout: Duration,
     /// Largest accepted message (bytes); libzmq drops the connection of a peer that
@@ -67,6 +71,7 @@ impl Default for ServerConfig {
             bind: "tcp://127.0.0.1:5555".into(),
             token: None,
             curve: None,
+            curve_clients: None,
             idle_timeout: Duration::from_secs(300),
             max_message_bytes: 16 << 20,
             max_envs_per_client: 256,

@@ -6,6 +6,12 @@
 //! (loading refuses one that group or others may read, as ssh does). A key file may also
 //! be one bare 40-character Z85 line. The libzmq this workspace links is built with
 //! libsodium (crates/zmq-curve), so [`available`] is true.
+//!
+//! Without more, any client that knows the server's public key gets in. With an
+//! allow-list (`serve --curve-clients DIR`: the clients' public certificates, `*.key`)
+//! the [`Zap`] handler admits only those clients' keys, and each client then connects
+//! with its own key pair (`keygen DIR --name NAME`, `client_key=` in Python,
+//! `cpggym-ga --client-key`).
 
 use anyhow::{bail, Context};
 use std::fmt;
@@ -126,12 +132,16 @@ fn certificate(kind: &str, pair: &KeyPair, with_secret: bool) -> String {
     s
 }
 
-/// Writes a new key pair into `dir` (created with mode 0700 if missing) as
-/// [`PUBLIC_FILE`] and [`SECRET_FILE`]. Refuses to replace either: clients hold the old
-/// public key, and a lost secret key cannot be had back.
-pub fn generate_into(dir: &Path) -> anyhow::Result<KeyPair> {
+/// Writes a new key pair into `dir` (created with mode 0700 if missing) as `NAME.key`
+/// and `NAME.key_secret` ([`PUBLIC_FILE`] and [`SECRET_FILE`] for the name `server`).
+/// Refuses to replace either: peers hold the old public key, and a lost secret key
+/// cannot be had back.
+pub fn generate_into(dir: &Path, name: &str) -> anyhow::Result<KeyPair> {
+    if name.is_empty() || name.contains(['/', '\\']) || name.starts_with('.') {
+        bail!("--name {name:?}: a key name is a plain file name (no slash, not starting with a dot)");
+    }
     let pair = KeyPair::generate()?;
-    let (public, secret) = (dir.join(PUBLIC_FILE), dir.join(SECRET_FILE));
+    let (public, secret) = (dir.join(format!("{name}.key")), dir.join(format!("{name}.key_secret")));
     for f in [&public, &secret] {
         if f.exists() {
             bail!("{} exists: keygen does not replace keys (clients hold the public one); remove it first or choose another directory", f.display());
@@ -166,6 +176,113 @@ fn write_new(path: &Path, text: &str, mode: u32) -> anyhow::Result<()> {
     let _ = mode;
     let mut f = o.open(path).with_context(|| format!("creating {}", path.display()))?;
     f.write_all(text.as_bytes()).and_then(|_| f.sync_all()).with_context(|| format!("writing {}", path.display()))
+}
+
+/// A key pair from a secret certificate (`NAME.key_secret`), which must be private.
+pub fn read_key_pair(path: &Path) -> anyhow::Result<KeyPair> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading the CURVE secret key file {}", path.display()))?;
+    let (public, secret) = parse_certificate(&text).with_context(|| format!("the CURVE secret key file {}", path.display()))?;
+    let (Some(public), Some(secret)) = (public, secret) else {
+        bail!("the CURVE secret key file {} needs both a public-key and a secret-key line (is it the .key_secret file?)", path.display());
+    };
+    check_private(&path.to_path_buf())?;
+    Ok(KeyPair { public, secret })
+}
+
+/// The allow-list of `serve --curve-clients PATH`: every `*.key` public certificate in
+/// the directory PATH, or the one certificate PATH. Empty is an error: it would admit
+/// nobody.
+pub fn read_client_keys(path: &Path) -> anyhow::Result<Vec<[u8; 32]>> {
+    let files: Vec<PathBuf> = if path.is_dir() {
+        let mut v = Vec::new();
+        for entry in std::fs::read_dir(path).with_context(|| format!("reading the client key directory {}", path.display()))? {
+            let p = entry.with_context(|| format!("reading the client key directory {}", path.display()))?.path();
+            if p.extension().is_some_and(|e| e == "key") {
+                v.push(p);
+            }
+        }
+        v.sort();
+        v
+    } else {
+        vec![path.to_path_buf()]
+    };
+    let keys = files.iter().map(|f| read_public_key(f)).collect::<anyhow::Result<Vec<_>>>()?;
+    if keys.is_empty() {
+        bail!("--curve-clients {}: no *.key client certificates there (make one with `cpggym-server keygen DIR --name NAME`)", path.display());
+    }
+    Ok(keys)
+}
+
+/// The endpoint libzmq asks for ZAP decisions (RFC 27), in the socket's own context.
+const ZAP_ENDPOINT: &str = "inproc://zeromq.zap.01";
+
+/// The ZAP handler: admits a CURVE client only if its public key is on the allow-list.
+/// It runs on a thread of its own, so the server's poll loop stays as it is; the
+/// handshakes it answers take microseconds. Stops (and closes its socket, before the
+/// context ends) when dropped.
+pub struct Zap {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Zap {
+    /// Binds the handler in `ctx` (before the CURVE socket binds, so that no handshake
+    /// goes unchecked) and starts answering.
+    pub fn start(ctx: &zmq::Context, allowed: Vec<[u8; 32]>, verbose: bool) -> anyhow::Result<Self> {
+        let sock = ctx.socket(zmq::REP).map_err(|e| anyhow::anyhow!("ZAP socket: {e}"))?;
+        sock.set_linger(0).map_err(|e| anyhow::anyhow!("ZAP socket: {e}"))?;
+        sock.bind(ZAP_ENDPOINT).map_err(|e| anyhow::anyhow!("binding the ZAP handler at {ZAP_ENDPOINT}: {e}"))?;
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let s = stop.clone();
+        let thread = std::thread::Builder::new()
+            .name("cpggym-zap".into())
+            .spawn(move || {
+                while !s.load(std::sync::atomic::Ordering::SeqCst) {
+                    match sock.poll(zmq::POLLIN, 200) {
+                        Ok(n) if n > 0 => {}
+                        _ => continue,
+                    }
+                    let Ok(request) = sock.recv_multipart(zmq::DONTWAIT) else { continue };
+                    let reply = zap_reply(&request, &allowed, verbose);
+                    let _ = sock.send_multipart(reply, 0);
+                }
+            })
+            .context("starting the ZAP thread")?;
+        Ok(Self { stop, thread: Some(thread) })
+    }
+}
+
+impl Drop for Zap {
+    fn drop(&mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::SeqCst);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// The reply to one ZAP request: `[version, request id, status, text, user id, metadata]`.
+/// A request is `[version, request id, domain, address, identity, mechanism, key…]`.
+fn zap_reply(req: &[Vec<u8>], allowed: &[[u8; 32]], verbose: bool) -> Vec<Vec<u8>> {
+    let id = req.get(1).cloned().unwrap_or_default();
+    let answer = |code: &str, text: &str| vec![b"1.0".to_vec(), id.clone(), code.as_bytes().to_vec(), text.as_bytes().to_vec(), Vec::new(), Vec::new()];
+    if req.len() < 6 || req[0] != b"1.0" {
+        return answer("500", "malformed ZAP request");
+    }
+    let address = String::from_utf8_lossy(&req[3]).into_owned();
+    if req[5] != b"CURVE" || req.len() < 7 {
+        return answer("400", "only CURVE clients");
+    }
+    let key = &req[6];
+    if allowed.iter().any(|k| k.as_slice() == key.as_slice()) {
+        answer("200", "OK")
+    } else {
+        if verbose {
+            let shown = <[u8; 32]>::try_from(key.as_slice()).map(|k| z85(&k)).unwrap_or_else(|_| "(not 32 bytes)".into());
+            eprintln!("cpggym-server: refused CURVE client {shown} from {address}: not in --curve-clients");
+        }
+        answer("400", "client key not allowed")
+    }
 }
 
 /// The server's key pair from `dir`'s [`SECRET_FILE`]. The [`PUBLIC_FILE`] beside it,
@@ -224,7 +341,7 @@ mod tests {
     #[test]
     fn keygen_writes_a_private_secret_and_loads_back_the_same_pair() {
         let d = scratch("keygen").join("keys");
-        let pair = generate_into(&d).unwrap();
+        let pair = generate_into(&d, "server").unwrap();
         #[cfg(unix)]
         {
             use std::os::unix::fs::PermissionsExt;
@@ -236,7 +353,7 @@ mod tests {
         assert_eq!(read_public_key(&d.join(PUBLIC_FILE)).unwrap(), pair.public);
         assert!(!std::fs::read_to_string(d.join(PUBLIC_FILE)).unwrap().contains("secret-key"));
         assert!(!format!("{pair:?}").contains(&z85(&pair.secret)), "Debug must not print the secret key");
-        let again = generate_into(&d).unwrap_err().to_string();
+        let again = generate_into(&d, "server").unwrap_err().to_string();
         assert!(again.contains("exists"), "{again}");
         assert_eq!(load_dir(&d).unwrap(), pair, "a refused keygen left the keys alone");
     }
@@ -246,7 +363,7 @@ mod tests {
         let d = scratch("bad");
         let missing = format!("{:#}", load_dir(&d).unwrap_err());
         assert!(missing.contains("no such directory") && missing.contains("keygen"), "{missing}");
-        let pair = generate_into(&d).unwrap();
+        let pair = generate_into(&d, "server").unwrap();
         let secret = d.join(SECRET_FILE);
         #[cfg(unix)]
         {
@@ -273,6 +390,36 @@ mod tests {
         assert!(e.contains(PUBLIC_FILE) && e.contains("40 Z85"), "{e}");
         let e = format!("{:#}", read_public_key(&d.join("nope.key")).unwrap_err());
         assert!(e.contains("nope.key"), "{e}");
+    }
+
+    #[test]
+    fn the_zap_handler_admits_listed_curve_keys_only() {
+        let listed = KeyPair::generate().unwrap();
+        let other = KeyPair::generate().unwrap();
+        let req = |mech: &[u8], key: &[u8]| vec![b"1.0".to_vec(), b"7".to_vec(), b"cpggym".to_vec(), b"127.0.0.1".to_vec(), Vec::new(), mech.to_vec(), key.to_vec()];
+        let status = |r: Vec<Vec<u8>>| (String::from_utf8(r[2].clone()).unwrap(), r[1].clone());
+        assert_eq!(status(zap_reply(&req(b"CURVE", &listed.public), &[listed.public], false)), ("200".into(), b"7".to_vec()));
+        assert_eq!(status(zap_reply(&req(b"CURVE", &other.public), &[listed.public], false)).0, "400");
+        assert_eq!(status(zap_reply(&req(b"PLAIN", &listed.public), &[listed.public], false)).0, "400");
+        assert_eq!(status(zap_reply(&[b"1.0".to_vec()], &[listed.public], false)).0, "500");
+        assert_eq!(status(zap_reply(&req(b"CURVE", b"short"), &[listed.public], false)).0, "400");
+    }
+
+    #[test]
+    fn client_allow_lists_read_every_key_file_and_refuse_an_empty_one() {
+        let d = scratch("clients");
+        let a = generate_into(&d, "alice").unwrap();
+        let b = generate_into(&d, "bob").unwrap();
+        assert_eq!(read_client_keys(&d).unwrap(), vec![a.public, b.public]);
+        assert_eq!(read_client_keys(&d.join("bob.key")).unwrap(), vec![b.public]);
+        assert_eq!(read_key_pair(&d.join("alice.key_secret")).unwrap(), a);
+        let e = format!("{:#}", read_key_pair(&d.join("alice.key")).unwrap_err());
+        assert!(e.contains("key_secret"), "{e}");
+        let empty = scratch("clients-empty");
+        std::fs::create_dir_all(&empty).unwrap();
+        let e = format!("{:#}", read_client_keys(&empty).unwrap_err());
+        assert!(e.contains("no *.key"), "{e}");
+        assert!(generate_into(&d, "../x").is_err());
     }
 
     #[test]

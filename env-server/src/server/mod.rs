@@ -59,6 +59,8 @@ pub struct Server {
     pipe: Option<pipe::OwnerPipe>,
     /// The live view, if asked for; it stops when the server is dropped.
     viewer: Option<crate::viewer::live::Viewer>,
+    /// The CURVE allow-list's ZAP handler, if there is one.
+    zap: Option<curve::Zap>,
 }
 
 const DONE_ENDPOINT: &str = "inproc://cpggym-done";
@@ -77,6 +79,9 @@ impl Server {
         if cfg.curve.is_some() && !curve::available() {
             anyhow::bail!("--curve-keys: this build's libzmq has no CURVE (built without libsodium, see crates/zmq-curve)");
         }
+        if cfg.curve_clients.is_some() && cfg.curve.is_none() {
+            anyhow::bail!("--curve-clients needs --curve-keys: the allow-list is checked in the CURVE handshake");
+        }
         // Pinned before the first socket: libzmq starts its I/O thread then, and a new
         // thread inherits its creator's affinity. Workers get the original set back.
         let all_cpus = match cfg.pin_io {
@@ -93,6 +98,11 @@ impl Server {
             None => None,
         };
         let ctx = zmq::Context::new();
+        // Before the ROUTER binds: a handshake that finds no handler is let through.
+        let zap = match &cfg.curve_clients {
+            Some(keys) => Some(curve::Zap::start(&ctx, keys.clone(), cfg.verbose)?),
+            None => None,
+        };
         let router = ctx.socket(zmq::ROUTER).map_err(|e| sock_err("ROUTER socket", e))?;
         router.set_maxmsgsize(cfg.max_message_bytes).map_err(|e| sock_err("ZMQ_MAXMSGSIZE", e))?;
         router.set_rcvhwm(1000).map_err(|e| sock_err("ZMQ_RCVHWM", e))?;
@@ -103,6 +113,7 @@ impl Server {
             // had when it was bound.
             router.set_curve_server(true).map_err(|e| sock_err("ZMQ_CURVE_SERVER", e))?;
             router.set_curve_secretkey(&keys.secret).map_err(|e| sock_err("ZMQ_CURVE_SECRETKEY", e))?;
+            router.set_zap_domain("cpggym").map_err(|e| sock_err("ZMQ_ZAP_DOMAIN", e))?;
         }
         router.bind(&cfg.bind).map_err(|e| sock_err(&format!("binding {}", cfg.bind), e))?;
         let done = ctx.socket(zmq::PULL).map_err(|e| sock_err("PULL socket", e))?;
@@ -130,6 +141,7 @@ impl Server {
             in_flight: 0,
             robot_busy: Arc::new(AtomicBool::new(false)),
             pipe: owner_pipe,
+            zap,
         })
     }
 
@@ -363,6 +375,8 @@ impl Server {
 
 impl Drop for Server {
     fn drop(&mut self) {
+        // Its thread closes its socket, which the context's end waits for.
+        self.zap = None;
         self.jobs = None;
         // Closing the job channel ends the workers; their sockets close before the context.
         for w in self.workers.drain(..) {
