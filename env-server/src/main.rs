@@ -46,9 +46,9 @@ struct ServeArgs {
     token: Option<String>,
     /// Encrypt every link with CURVE, with the key pair in this directory (made by
     /// `cpggym-server keygen DIR`): clients need DIR/server.key. A credential for a
-    /// non-loopback bind on its own; --token is checked as well if given. No environment
-    /// variable: the Python client's private servers inherit its environment, and one
-    /// would turn CURVE on for servers whose client holds no key.
+    /// non-loopback bind on its own; --token is checked as well if given.
+    // No environment variable: the Python client's private servers inherit its
+    // environment, and one would turn CURVE on for servers whose client holds no key.
     #[arg(long, value_name = "DIR")]
     curve_keys: Option<std::path::PathBuf>,
     /// With --curve-keys: admit only these clients, a directory of their public
