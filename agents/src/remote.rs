@@ -44,11 +44,23 @@ pub struct RemoteConfig {
     /// else `$CPGGYM_TOKEN` is used when set. Default none.
     #[serde(skip)]
     pub token: Option<String>,
+    /// The servers' CURVE public key: a `server.key` file (`cpggym-server keygen`) or its
+    /// 40 Z85 characters. Every link is then encrypted, with a fresh client key pair per
+    /// connection, and a server with another key gets nothing. Public, so kept in the
+    /// run's config (a resumed run connects the same way). Default none.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub server_key: Option<String>,
+    /// With `server_key`, for servers with an allow-list (`serve --curve-clients`): this
+    /// client's own secret certificate (`NAME.key_secret` from `cpggym-server keygen
+    /// DIR --name NAME`), used on every connection instead of a fresh key pair. The
+    /// config keeps the path, never the key. Default none.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub client_key: Option<PathBuf>,
 }
 
 impl Default for RemoteConfig {
     fn default() -> Self {
-        Self { timeout_seconds: 600.0, connect_seconds: 5.0, endpoints_file: None, token: None }
+        Self { timeout_seconds: 600.0, connect_seconds: 5.0, endpoints_file: None, token: None, server_key: None, client_key: None }
     }
 }
 
@@ -177,6 +189,10 @@ pub struct Servers {
     cfg: RemoteConfig,
     /// Monitors made so far: each needs an inproc address of its own.
     monitors: u64,
+    /// The servers' CURVE public key, read once from `cfg.server_key`.
+    server_key: Option<[u8; 32]>,
+    /// This client's CURVE key pair, read once from `cfg.client_key`.
+    client_key: Option<cpggym_env::server::curve::KeyPair>,
 }
 
 impl Servers {
@@ -186,6 +202,15 @@ impl Servers {
     /// tried again before every generation; none answering is an error.
     pub fn connect(endpoints: &[String], preset: &str, overrides: &toml::Table, per_server: usize, cfg: &RemoteConfig) -> Result<Self> {
         cfg.validate()?;
+        let server_key = match &cfg.server_key {
+            Some(k) => Some(cpggym_env::server::curve::server_key_arg(k).context("remote.server_key (--server-key)")?),
+            None => None,
+        };
+        let client_key = match (&cfg.client_key, &server_key) {
+            (Some(_), None) => bail!("remote.client_key (--client-key) needs remote.server_key (--server-key): it is the client's half of a CURVE link"),
+            (Some(p), Some(_)) => Some(cpggym_env::server::curve::read_key_pair(p).context("remote.client_key (--client-key)")?),
+            (None, _) => None,
+        };
         // The preset first, then the overrides over it, as the Python client sends them.
         let mut preset_only = toml::Table::new();
         preset_only.insert("preset".into(), toml::Value::String(preset.into()));
@@ -206,6 +231,8 @@ impl Servers {
             len: 0,
             cfg: cfg.clone(),
             monitors: 0,
+            server_key,
+            client_key,
         };
         for ep in endpoints {
             s.learn(ep);
@@ -274,6 +301,20 @@ impl Servers {
         // the monitor says so, within seconds instead of at the reply timeout.
         sock.set_heartbeat_ivl(1000)?;
         sock.set_heartbeat_timeout(5000)?;
+        if let Some(server) = &self.server_key {
+            // The client's own key pair for an allow-list; else a fresh one for each
+            // connection, which links nothing across runs.
+            let (public, secret) = match &self.client_key {
+                Some(k) => (k.public, k.secret),
+                None => {
+                    let mine = zmq::CurveKeyPair::new().context("generating a CURVE client key pair")?;
+                    (mine.public_key, mine.secret_key)
+                }
+            };
+            sock.set_curve_serverkey(server).context("ZMQ_CURVE_SERVERKEY")?;
+            sock.set_curve_publickey(&public).context("ZMQ_CURVE_PUBLICKEY")?;
+            sock.set_curve_secretkey(&secret).context("ZMQ_CURVE_SECRETKEY")?;
+        }
         let addr = format!("inproc://cpggym-ga-monitor-{}", self.monitors);
         self.monitors += 1;
         sock.monitor(&addr, zmq::SocketEvent::DISCONNECTED as i32).context("monitoring the socket")?;
@@ -282,7 +323,12 @@ impl Servers {
         sock.connect(ep).with_context(|| format!("connecting {ep}"))?;
         let mut r = Remote { endpoint: ep.to_string(), sock, monitor, envs: Vec::new() };
         let connect = Duration::from_secs_f64(self.cfg.connect_seconds);
-        let greeting: HelloReply = r.request(&self.hello, connect)?;
+        let greeting: HelloReply = match r.request(&self.hello, connect) {
+            // A CURVE server whose key is not the one given drops the handshake: all the
+            // client sees is silence.
+            Err(e) if self.server_key.is_some() => return Err(e.context("no CURVE session (is --server-key this server's server.key, does it serve with --curve-keys, and, with --curve-clients, is --client-key on its list?)")),
+            other => other?,
+        };
         // A server of another protocol refuses hello itself; one that answered anyway
         // (accepting older clients) would still speak other messages.
         if greeting.protocol != PROTOCOL_VERSION {
@@ -432,7 +478,7 @@ mod tests {
             let hello = Request::decode(&frames[1]).unwrap();
             let Request::Hello(h) = hello else { panic!("first request not hello: {hello:?}") };
             assert_eq!(h.client.given().map(String::as_str), Some(CLIENT_NAME));
-            let reply = HelloReply { protocol: PROTOCOL_VERSION + 1, server: "cpggym-server 9.0.0".into(), capabilities: vec![], env_ids: vec![], max_message_bytes: 1 << 20, auth: Auth::None, curve_available: false, viewer: None };
+            let reply = HelloReply { protocol: PROTOCOL_VERSION + 1, server: "cpggym-server 9.0.0".into(), capabilities: vec![], env_ids: vec![], max_message_bytes: 1 << 20, auth: Auth::None, curve_available: false, curve: false, viewer: None };
             router.send_multipart([frames[0].clone(), Answer::Ok(reply).encode().unwrap()], 0).unwrap();
         });
         let e = match Servers::connect(std::slice::from_ref(&endpoint), "bioloid8-arm", &toml::Table::new(), 1, &RemoteConfig::default()) {
@@ -489,5 +535,61 @@ mod tests {
             assert!(text.contains(ep.as_str()), "{text}");
         }
         assert!(text.contains("resume"), "{text}");
+    }
+
+    /// A real server with CURVE on loopback, stopped when the test ends.
+    struct CurveServer {
+        endpoint: String,
+        stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+        thread: Option<std::thread::JoinHandle<()>>,
+    }
+
+    impl CurveServer {
+        fn start(keys: cpggym_env::server::curve::KeyPair) -> Self {
+            let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+            let cfg = cpggym_env::server::ServerConfig { bind: "tcp://127.0.0.1:*".into(), curve: Some(keys), workers: 1, stop: Some(stop.clone()), ..Default::default() };
+            let mut server = cpggym_env::server::Server::bind(cfg).unwrap();
+            let endpoint = server.endpoint();
+            let thread = std::thread::spawn(move || server.run().unwrap());
+            Self { endpoint, stop, thread: Some(thread) }
+        }
+    }
+
+    impl Drop for CurveServer {
+        fn drop(&mut self) {
+            self.stop.store(true, std::sync::atomic::Ordering::SeqCst);
+            if let Some(t) = self.thread.take() {
+                let _ = t.join();
+            }
+        }
+    }
+
+    #[test]
+    fn over_curve_the_right_server_key_connects_and_a_wrong_one_gets_a_bounded_error() {
+        use cpggym_env::server::curve::{z85, KeyPair};
+        let keys = KeyPair::generate().unwrap();
+        let server = CurveServer::start(keys.clone());
+        let eps = [server.endpoint.clone()];
+        let mut overrides = toml::Table::new();
+        overrides.insert("episode_seconds".into(), toml::Value::Float(0.5));
+        let wrong = RemoteConfig { connect_seconds: 1.0, server_key: Some(KeyPair::generate().unwrap().public_z85()), ..RemoteConfig::default() };
+        let t = Instant::now();
+        let e = match Servers::connect(&eps, "bioloid8-arm", &overrides, 1, &wrong) {
+            Ok(_) => panic!("a wrong server key got through"),
+            Err(e) => format!("{e:#}"),
+        };
+        assert!(t.elapsed() < Duration::from_secs(10), "the refusal took {:?}", t.elapsed());
+        assert!(e.contains("no CURVE session") && e.contains(&server.endpoint), "{e}");
+        // Without a key (plain ZMTP) the CURVE server is silent too.
+        let plain = RemoteConfig { connect_seconds: 1.0, ..RemoteConfig::default() };
+        assert!(Servers::connect(&eps, "bioloid8-arm", &overrides, 1, &plain).is_err(), "a client without CURVE got through");
+        // The server serves the right key after both: a generation's worth of episodes.
+        let right = RemoteConfig { connect_seconds: 5.0, server_key: Some(z85(&keys.public)), ..RemoteConfig::default() };
+        let mut s = Servers::connect(&eps, "bioloid8-arm", &overrides, 2, &right).unwrap();
+        let n = s.genome_len();
+        let genomes = vec![vec![0.5; n], vec![0.25; n]];
+        let got = s.evaluate_worlds(&genomes, &[7]).unwrap();
+        assert_eq!(got.len(), 2);
+        assert!(got.iter().all(|e| e.fitness.is_finite()), "{got:?}");
     }
 }

@@ -19,6 +19,9 @@ enum Command {
     SimBench(cli::bench::BenchArgs),
     /// Serve environments over ZeroMQ + MessagePack (see docs/protocol.md).
     Serve(ServeArgs),
+    /// Create a CURVE key pair for `serve --curve-keys DIR`: DIR/server.key (public, for
+    /// clients) and DIR/server.key_secret (mode 0600). Existing keys are never replaced.
+    Keygen(KeygenArgs),
     /// Run one seeded episode with seeded random actions and print a digest of it.
     Rollout(cli::rollout::RolloutArgs),
     /// Dynamixel bus tools (`dxl scan --port …`).
@@ -41,6 +44,19 @@ struct ServeArgs {
     /// bind. Also read from $CPGGYM_TOKEN.
     #[arg(long, env = "CPGGYM_TOKEN")]
     token: Option<String>,
+    /// Encrypt every link with CURVE, with the key pair in this directory (made by
+    /// `cpggym-server keygen DIR`): clients need DIR/server.key. A credential for a
+    /// non-loopback bind on its own; --token is checked as well if given.
+    // No environment variable: the Python client's private servers inherit its
+    // environment, and one would turn CURVE on for servers whose client holds no key.
+    #[arg(long, value_name = "DIR")]
+    curve_keys: Option<std::path::PathBuf>,
+    /// With --curve-keys: admit only these clients, a directory of their public
+    /// certificates (`*.key`, from `cpggym-server keygen DIR --name NAME`) or one such
+    /// file. Clients then connect with their own key pair (`client_key=` in Python,
+    /// `cpggym-ga --client-key`).
+    #[arg(long, value_name = "PATH", requires = "curve_keys")]
+    curve_clients: Option<std::path::PathBuf>,
     /// Reclaim sessions silent for this many seconds.
     #[arg(long, default_value_t = 300.0)]
     idle_timeout: f64,
@@ -90,6 +106,30 @@ struct ServeArgs {
     robot: cpggym_env::dynamixel::RobotFlags,
 }
 
+#[derive(clap::Args)]
+struct KeygenArgs {
+    /// Directory for the key files (created, mode 0700, if missing).
+    dir: std::path::PathBuf,
+    /// The files' name: NAME.key and NAME.key_secret. `server` for a server; another
+    /// name for a client of an allow-list (`serve --curve-clients`).
+    #[arg(long, default_value = "server")]
+    name: String,
+}
+
+fn keygen(a: KeygenArgs) -> anyhow::Result<()> {
+    let pair = cpggym_env::server::curve::generate_into(&a.dir, &a.name)?;
+    let (public, secret) = (a.dir.join(format!("{}.key", a.name)), a.dir.join(format!("{}.key_secret", a.name)));
+    if a.name == "server" {
+        eprintln!("cpggym-server: wrote {} (give it to clients) and {} (keep it private)", public.display(), secret.display());
+        eprintln!("cpggym-server: serve with `cpggym-server serve --curve-keys {}`", a.dir.display());
+    } else {
+        eprintln!("cpggym-server: wrote {} (put it in the server's --curve-clients directory) and {} (the client's own: client_key=, --client-key)", public.display(), secret.display());
+    }
+    // The public key alone on stdout, for scripts.
+    println!("{}", pair.public_z85());
+    Ok(())
+}
+
 /// Writes `text` to `f` whole: through a temporary file, so a reader polling for it
 /// never sees half of it.
 fn write_ready(f: &std::path::Path, text: &str) -> anyhow::Result<()> {
@@ -113,6 +153,8 @@ fn serve(a: ServeArgs) -> anyhow::Result<()> {
     let mut cfg = cpggym_env::server::ServerConfig {
         bind: a.bind,
         token: a.token,
+        curve: a.curve_keys.as_deref().map(cpggym_env::server::curve::load_dir).transpose()?,
+        curve_clients: a.curve_clients.as_deref().map(cpggym_env::server::curve::read_client_keys).transpose()?,
         idle_timeout: std::time::Duration::from_secs_f64(a.idle_timeout),
         max_message_bytes: a.max_message_bytes,
         exit_with_parent: a.exit_with_parent,
@@ -144,9 +186,13 @@ fn serve(a: ServeArgs) -> anyhow::Result<()> {
     let s = stop.clone();
     ctrlc::set_handler(move || s.store(true, std::sync::atomic::Ordering::SeqCst)).context("installing the Ctrl-C handler")?;
     cfg.stop = Some(stop);
+    let server_key = cfg.curve.as_ref().map(|k| k.public_z85());
     let mut server = cpggym_env::server::Server::bind(cfg)?;
     let ep = server.endpoint();
-    eprintln!("cpggym-server: serving on {ep}");
+    match &server_key {
+        Some(k) => eprintln!("cpggym-server: serving on {ep} (CURVE, server key {k})"),
+        None => eprintln!("cpggym-server: serving on {ep}"),
+    }
     if let Some(url) = server.viewer_url() {
         eprintln!("cpggym-server: live view at {url}");
         if let Some(f) = &a.viewer_ready_file {
@@ -166,6 +212,7 @@ fn main() {
         Command::SimBench(a) => cli::bench::run(a),
         Command::Rollout(a) => cli::rollout::run(a),
         Command::Serve(a) => serve(a),
+        Command::Keygen(a) => keygen(a),
         Command::Dxl { command } => cli::dxl::run(command),
         Command::DxlSim(a) => cli::dxl::sim(a),
         Command::Fidelity(a) => cli::fidelity::run(a),
