@@ -141,15 +141,20 @@ def test_a_replay_file_with_missing_fields_is_refused_naming_them(tmp_path):
     assert not (tmp_path / "p.html").exists()
 
 
+def page_with(browser, tmp_path, name: str, ghost) -> "Page":
+    """The replay page of BEST with ``ghost`` (a replay JSON or trajectory CSV) added, paused."""
+    page = tmp_path / name
+    r = subprocess.run([ga_binary(), "replay", str(BEST), "--html", str(page), "--with", str(ghost)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    return Page(browser, page.as_uri() + "?paused")
+
+
 def test_a_trajectory_csv_goes_on_the_page_as_a_ghost_where_the_replay_was(tmp_path, browser):
     csv = tmp_path / "walk.csv"
     r = subprocess.run([ga_binary(), "replay", str(BEST), "--csv", str(csv)], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
-    page = tmp_path / "csv.html"
-    r = subprocess.run([ga_binary(), "replay", str(BEST), "--html", str(page), "--with", str(csv)],
-                       capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr
-    p = Page(browser, page.as_uri() + "?paused")
+    p = page_with(browser, tmp_path, "csv.html", csv)
     try:
         assert p.errors == [], p.errors
         names = p.eval("Array.from(document.querySelectorAll('#tracks li')).map(li => li.textContent)")
@@ -395,11 +400,7 @@ def test_a_policy_episode_is_recorded_and_goes_on_a_page_beside_the_gait(tmp_pat
     # Every other control period of 1 s, and the state after the reset.
     assert len(track["frames"]) == steps // 2 + 1 and track["frames"][-1]["t"] == pytest.approx(1.0)
     f = write_replay(tmp_path / "policy.json", [track])
-    page = tmp_path / "both.html"
-    r = subprocess.run([ga_binary(), "replay", str(BEST), "--html", str(page), "--with", str(f)],
-                       capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr
-    p = Page(browser, page.as_uri() + "?paused")
+    p = page_with(browser, tmp_path, "both.html", f)
     try:
         names = p.eval("Array.from(document.querySelectorAll('#tracks li')).map(li => li.textContent)")
         assert names[1].startswith("zero policy (ghost): "), names
