@@ -1,7 +1,5 @@
 //! The contact-fidelity suite's fast subset: every case of ours in both engines (a few
-//! seconds), each asserted as the physics we want to keep, or, where an engine fails a
-//! case today, asserted to be reported as failing with its value (calibration, issue 13
-//! part 2, is to fix those; the test then says to flip the assertion).
+//! seconds), each asserted as the physics we want to keep.
 
 use cpggym_env::fidelity::{self, Case, SuiteEngine};
 use cpggym_env::robot::Engine;
@@ -43,21 +41,11 @@ fn the_tree_engine_passes_every_case_of_its_own() {
 }
 
 #[test]
-fn rapier_passes_the_box_toe_and_standing_cases_and_is_reported_slow_when_welded_in_a_multibody() {
+fn rapier_passes_every_case_of_its_own_also_the_box_welded_in_a_multibody() {
     let (cases, _) = cases(Engine::Rapier, SuiteEngine::Rapier);
-    let slow = ["tip/welded-fall-time"];
-    for name in KEPT.iter().filter(|n| !slow.contains(n)) {
+    for name in KEPT {
         let c = case(&cases, name);
         assert!(c.pass, "{c:?}");
-    }
-    // Not physics to keep: the tip box made of two halves welded by a rapier multibody
-    // fixed joint tips far too slowly (measured 1.85 s against 0.269 s; docs/benchmarks.md,
-    // "Contact calibration"). The robot's own welds are compound bodies, which is why the
-    // locked robot's toe fall passes above; the suite must keep saying this one fails.
-    for name in slow {
-        let c = case(&cases, name);
-        assert!(!c.pass, "{c:?}");
-        assert!(c.value > c.expected + c.tolerance, "{c:?}");
     }
 }
 

@@ -335,6 +335,38 @@ fn the_engines_agree_where_there_are_no_contacts() {
 /// carrying two welded links, which never reach the ground) and the welded hip links still
 /// are after two seconds of driven motion; the legs meet the ground, where the engines'
 /// contact models part.
+/// The robot servoed to its stand pose, pitched `past` (rad) beyond the pitch at which its
+/// centre of mass is above its toe edges: seconds until the torso has pitched 20° further.
+fn servoed_toe_fall(engine: Engine, past: f64) -> f64 {
+    use cpggym_env::fidelity::robot::{stand_angles, ToeGeometry};
+    let model = Arc::new(RobotModel::bioloid().unwrap());
+    let toe = ToeGeometry::measure(&model);
+    let cfg = SimConfig { engine, start_pitch: Some((toe.balance_pitch + past) as f32), ..SimConfig::default() };
+    let all: Vec<usize> = (0..model.joints.len()).collect();
+    let mut robot = SimRobot::new(model.clone(), cfg, &all, &stand_angles(&model)).unwrap();
+    let tilt = |r: &SimRobot| (r.torso().rotation * Vector::Z).z.clamp(-1.0, 1.0).acos();
+    let read = tilt(&robot) + 20f32.to_radians();
+    for _ in 0..600 {
+        robot.step().unwrap();
+        if tilt(&robot) >= read {
+            return robot.time();
+        }
+    }
+    f64::INFINITY
+}
+
+#[test]
+fn the_servoed_robot_falls_over_its_toes_alike_in_rapier_and_the_tree() {
+    // Every joint a servoed multibody joint in rapier. With rapier's default damping on the
+    // multibody's free root (cleared since) rapier fell 12 % late at 3° (0.475 s against
+    // 0.425 s) and 9 % at 6°; now both engines give the same step.
+    for past_deg in [3.0f64, 6.0] {
+        let (rapier, tree) = (servoed_toe_fall(Engine::Rapier, past_deg.to_radians()), servoed_toe_fall(Engine::Tree, past_deg.to_radians()));
+        assert!(tree.is_finite(), "the tree's robot did not fall at {past_deg}°");
+        assert!((rapier - tree).abs() <= 0.05 * tree, "{past_deg}°: rapier {rapier} s, tree {tree} s");
+    }
+}
+
 #[test]
 fn welded_links_are_where_the_tree_puts_them() {
     let model = Arc::new(RobotModel::bioloid().unwrap());

@@ -63,7 +63,8 @@ pub fn simulate(engine: Engine, run: &BoxRun) -> Result<Vec<Sample>, FidelityErr
                 world.insert_collider(rapier::solid_box(half.map(|h| h as f32), &cfg, rapier::GROUND), Some(body));
                 bodies.push((body, offset));
             }
-            // The halves welded as the robot's welded links are: a multibody fixed joint.
+            // The halves welded by a multibody fixed joint: the articulation the robot's
+            // driven joints are in (its welded links are compound bodies).
             if let [(lower, low), (upper, up)] = bodies[..] {
                 let joint = GenericJointBuilder::new(JointAxesMask::LOCKED_FIXED_AXES)
                     .local_frame1(Pose::from_translation((up - low).as_vec3()))
@@ -71,6 +72,8 @@ pub fn simulate(engine: Engine, run: &BoxRun) -> Result<Vec<Sample>, FidelityErr
                     .contacts_enabled(false)
                     .build();
                 world.insert_multibody_joint(lower, upper, joint).ok_or_else(blow_up)?;
+                // As the robot's multibody: without rapier's default joint damping.
+                rapier::clear_multibody_damping(&mut world, lower);
             }
             let body = bodies[0].0;
             for k in 0..=steps {

@@ -8,10 +8,14 @@
 //! world); rods are extra colliders on the torso.
 //!
 //! A welded joint is no joint at all here: the child's boxes and mass go into its
-//! parent's rigid body, one compound body per group of welded links. rapier 0.36's
-//! multibody fixed joint lets a body tip late (the fidelity suite's
-//! `tip/welded-fall-time`: 1.86 s against the closed form's 0.27 s), while one rigid body
-//! of the same boxes falls on time.
+//! parent's rigid body, one compound body per group of welded links (fewer DoFs, fewer
+//! solves).
+//!
+//! rapier gives every free angular DoF of a multibody joint a damping of 0.1 N·m·s/rad
+//! unless told otherwise, the free joint of a dynamic root included. On bodies of this
+//! size that is no small drag: it made the fidelity suite's box of two welded halves tip
+//! in 1.86 s instead of 0.27 s and the robot fall late. Every DoF here is undamped but
+//! the servos' back-EMF ([`clear_multibody_damping`]).
 
 use super::contact::{FrictionCombine, FrictionModel as ContactFriction};
 use super::{Backend, BlowUp, JointModel, Setup, SimConfig};
@@ -103,6 +107,24 @@ pub fn friction_rule(cfg: &SimConfig) -> CoefficientCombineRule {
         FrictionCombine::Min => CoefficientCombineRule::Min,
         FrictionCombine::Multiply => CoefficientCombineRule::Multiply,
         FrictionCombine::Max => CoefficientCombineRule::Max,
+    }
+}
+
+/// Sets the joint damping of every DoF of the multibody that `body` is a link of to zero.
+/// rapier's default is 0.1 N·m·s/rad on each free angular DoF of a multibody joint
+/// (`MultibodyJoint::default_damping`), also the 3 rotations of the free joint a dynamic
+/// root gets: a drag on the whole body's rotation that no other engine of ours has and that
+/// is large on small bodies (its time constant is inertia / 0.1: 10 ms for the suite's
+/// tipping box, 0.3 s for the robot pivoting on its toes). Damping that is wanted, the
+/// servos' back-EMF, is set after this. Returns whether `body` was a link of a multibody.
+pub fn clear_multibody_damping(world: &mut PhysicsWorld, body: RigidBodyHandle) -> bool {
+    let Some(index) = world.multibody_joints.rigid_body_link(body).map(|l| l.multibody) else { return false };
+    match world.multibody_joints.get_multibody_mut(index) {
+        Some(mb) => {
+            mb.damping_mut().fill(0.0);
+            true
+        }
+        None => false,
     }
 }
 
@@ -328,9 +350,13 @@ impl RapierEngine {
     /// Armature and back-EMF damping per revolute DoF. The damping is rapier's implicit
     /// joint damping, outside the motor's torque clamp, as back-EMF is outside the
     /// amplifier's saturation: the unloaded joint tops out at torque_limit / damping.
+    /// Every other DoF (the free root, the support arm) is undamped, as in the tree and
+    /// MuJoCo: rapier's default damping is cleared first.
     fn set_armature(&mut self, handles: &[Option<JointRef>]) {
         let arm = self.servo.armature;
         let damping = self.servo.damping;
+        // All links of the robot are one multibody, or none with impulse joints.
+        clear_multibody_damping(&mut self.world, self.torso);
         for h in handles.iter().flatten().filter_map(|h| match h {
             JointRef::Multibody(h) => Some(h),
             JointRef::Impulse(_) => None,
