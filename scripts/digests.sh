@@ -5,7 +5,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 source scripts/env.sh
-BIN="${CPGGYM_SERVER}"
+# DIGEST_SERVER: another build to compare with (default: this tree's release build).
+BIN="${DIGEST_SERVER:-${CPGGYM_SERVER}}"
 run() {
   local name="$1"; shift
   local out
@@ -25,5 +26,5 @@ for engine in rapier tree; do
   run "noise-dt/$engine/gait" --preset bioloid18-rods2 --set "sim.engine=\"$engine\"" --set reset_noise=0.05 --set sim.dt=0.002 --set episode_seconds=3 --steps 3 --seed 7
   run "full-genome/$engine/gait" --preset bioloid8-arm --set "sim.engine=\"$engine\"" --set 'genome="full"' --set 'fitness="gait"' --set episode_seconds=4 --steps 2 --seed 9
 done
-run "impulse/rapier/cpg" --preset bioloid18-rods4 --set 'sim.joints="impulse"' --set 'mode="cpg"' --steps 20 --seed 6
-run "self-collision/rapier/cpg" --preset bioloid18-free --set sim.self_collision=true --set 'mode="cpg"' --steps 40 --seed 8
+run "impulse/rapier/cpg" --preset bioloid18-rods4 --set 'sim.engine="rapier"' --set 'sim.joints="impulse"' --set 'mode="cpg"' --steps 20 --seed 6
+run "self-collision/rapier/cpg" --preset bioloid18-free --set 'sim.engine="rapier"' --set sim.self_collision=true --set 'mode="cpg"' --steps 40 --seed 8
