@@ -21,7 +21,10 @@ CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 # profile per launch (Playwright makes one), no network services of Chromium's own.
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader", "--disable-quic", "--no-first-run",
                  "--disable-background-networking", "--disable-component-update", "--disable-sync"]
-BEST = ROOT / "docs/runs/zero-weights-18dof.json"
+# A seeded tree GA's gait from the corpus that stands 20 s and goes about a metre in the
+# tree and in rapier (the uncoupled network, used before, falls in both since rapier's
+# default multibody damping was cleared).
+BEST = ROOT / "data/corpus/evolved/free18-tree-seeded-long-g0.15-s2.json"
 SIZE = {"width": 1100, "height": 650}
 
 
@@ -116,7 +119,7 @@ def test_moving_the_time_slider_moves_the_robot(browser, replay_page):
         t0, torso0 = p.eval("cpggymViewer.time"), p.eval("cpggymViewer.torso(1)")
         before = p.shot()
         # A click at two thirds of the slider: the rapier ghost, which walks on, is
-        # metres of the episode further.
+        # most of a metre further.
         p.page.mouse.click(slider["x"] + slider["width"] * 2 / 3, slider["y"] + slider["height"] / 2)
         t1, torso1 = p.eval("cpggymViewer.time"), p.eval("cpggymViewer.torso(1)")
         after = p.shot()

@@ -115,7 +115,7 @@ pub fn friction_rule(cfg: &SimConfig) -> CoefficientCombineRule {
 /// (`MultibodyJoint::default_damping`), also the 3 rotations of the free joint a dynamic
 /// root gets: a drag on the whole body's rotation that no other engine of ours has and that
 /// is large on small bodies (its time constant is inertia / 0.1: 10 ms for the suite's
-/// tipping box, 0.3 s for the robot pivoting on its toes). Damping that is wanted, the
+/// tipping box, about 0.3 s for the robot pivoting on its toes). Damping that is wanted, the
 /// servos' back-EMF, is set after this. Returns whether `body` was a link of a multibody.
 pub fn clear_multibody_damping(world: &mut PhysicsWorld, body: RigidBodyHandle) -> bool {
     let Some(index) = world.multibody_joints.rigid_body_link(body).map(|l| l.multibody) else { return false };
