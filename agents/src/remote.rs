@@ -35,9 +35,12 @@ pub struct RemoteConfig {
     pub timeout_seconds: f64,
     /// Longest wait for a server's `hello` when it connects or rejoins (s). Default 5.
     pub connect_seconds: f64,
-    /// A file of endpoints, one a line (`#` starts a comment), read again before every
-    /// generation: servers listed there join the run. `cpggym.ray serve --endpoints-file`
-    /// keeps one. Default none.
+    /// A file of endpoints, one a line, read again before every generation: servers
+    /// listed there join the run. A line may name its server's CURVE public key after
+    /// the endpoint, `tcp://host:port curve=<40 Z85 characters>`, which then takes the
+    /// place of `server_key` for that server; a field starting with `#` starts a comment
+    /// (a bare `#` inside a key is Z85, not a comment). `cpggym.ray serve
+    /// --endpoints-file` keeps one. Default none.
     pub endpoints_file: Option<PathBuf>,
     /// The servers' access token, sent in `hello`. Never written to a run's config (a
     /// secret has no place in a run folder): `cpggym-ga --ray` sets it from the cluster,
@@ -191,6 +194,9 @@ pub struct Servers {
     monitors: u64,
     /// The servers' CURVE public key, read once from `cfg.server_key`.
     server_key: Option<[u8; 32]>,
+    /// Keys the endpoints file names for its servers (`curve=`), over `server_key`:
+    /// servers of a cluster each make their own key pair.
+    listed_keys: std::collections::HashMap<String, [u8; 32]>,
     /// This client's CURVE key pair, read once from `cfg.client_key`.
     client_key: Option<cpggym_env::server::curve::KeyPair>,
 }
@@ -233,6 +239,7 @@ impl Servers {
             monitors: 0,
             server_key,
             client_key,
+            listed_keys: std::collections::HashMap::new(),
         };
         for ep in endpoints {
             s.learn(ep);
@@ -267,9 +274,15 @@ impl Servers {
             // A server the file no longer lists (a restarted Ray actor's old port) is not
             // waited for again at every generation; one still connected stays.
             let live: Vec<String> = self.live_endpoints();
-            self.known.retain(|k| self.given.contains(k) || listed.contains(k) || live.contains(k));
-            for ep in listed {
-                self.learn(&ep);
+            self.known.retain(|k| self.given.contains(k) || listed.iter().any(|l| &l.endpoint == k) || live.contains(k));
+            // The file's word on keys is its latest: a server started again on the same
+            // port has a new key pair, and is joined with it.
+            self.listed_keys.clear();
+            for l in listed {
+                if let Some(k) = l.server_key {
+                    self.listed_keys.insert(l.endpoint.clone(), k);
+                }
+                self.learn(&l.endpoint);
             }
         }
         let first = self.len == 0 && self.live.is_empty();
@@ -301,7 +314,8 @@ impl Servers {
         // the monitor says so, within seconds instead of at the reply timeout.
         sock.set_heartbeat_ivl(1000)?;
         sock.set_heartbeat_timeout(5000)?;
-        if let Some(server) = &self.server_key {
+        let server_key = self.listed_keys.get(ep).or(self.server_key.as_ref()).copied();
+        if let Some(server) = &server_key {
             // The client's own key pair for an allow-list; else a fresh one for each
             // connection, which links nothing across runs.
             let (public, secret) = match &self.client_key {
@@ -326,7 +340,7 @@ impl Servers {
         let greeting: HelloReply = match r.request(&self.hello, connect) {
             // A CURVE server whose key is not the one given drops the handshake: all the
             // client sees is silence.
-            Err(e) if self.server_key.is_some() => return Err(e.context("no CURVE session (is --server-key this server's server.key, does it serve with --curve-keys, and, with --curve-clients, is --client-key on its list?)")),
+            Err(e) if server_key.is_some() => return Err(e.context("no CURVE session (is --server-key, or the endpoints file's curve= key, this server's public key, does it serve with --curve-keys, and, with --curve-clients, is --client-key on its list?)")),
             other => other?,
         };
         // A server of another protocol refuses hello itself; one that answered anyway
@@ -347,14 +361,53 @@ impl Servers {
     }
 }
 
-/// The endpoints of an endpoints file. A file that does not exist yet lists none.
-fn read_endpoints(path: &Path) -> Result<Vec<String>> {
+/// One line of an endpoints file: a server, and its CURVE public key if the line names
+/// one.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Listed {
+    /// Where the server listens (`tcp://host:port`, `ipc://path`).
+    pub endpoint: String,
+    /// Its `curve=` key: the link to it is then CURVE with this server key.
+    pub server_key: Option<[u8; 32]>,
+}
+
+/// The servers of an endpoints file. A file that does not exist yet lists none.
+pub fn read_endpoints(path: &Path) -> Result<Vec<Listed>> {
     let text = match std::fs::read_to_string(path) {
         Ok(t) => t,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
         Err(e) => return Err(e).with_context(|| format!("reading the endpoints file {}", path.display())),
     };
-    Ok(text.lines().map(|l| l.split('#').next().unwrap_or("").trim()).filter(|l| !l.is_empty()).map(str::to_string).collect())
+    parse_endpoints(&text).with_context(|| format!("the endpoints file {}", path.display()))
+}
+
+/// The servers of an endpoints file's text: per line an endpoint, then optionally
+/// `curve=KEY` (40 Z85 characters). A comment starts at a field that starts with `#`,
+/// not at any `#`, since `#` is one of Z85's characters. A line that is not of this
+/// shape is an error naming it: a key mistyped must not turn into a plain-text link or
+/// a server left out without a word.
+pub fn parse_endpoints(text: &str) -> Result<Vec<Listed>> {
+    let mut out = Vec::new();
+    for (n, line) in text.lines().enumerate() {
+        let fields: Vec<&str> = line.split_whitespace().take_while(|f| !f.starts_with('#')).collect();
+        let Some((endpoint, rest)) = fields.split_first() else { continue };
+        let at = || format!("line {}: {:?}", n + 1, line.trim());
+        if !endpoint.contains("://") {
+            bail!("{}: {endpoint:?} is not an endpoint (TRANSPORT://ADDRESS, such as tcp://host:port)", at());
+        }
+        let mut server_key = None;
+        for field in rest {
+            match field.split_once('=') {
+                Some(("curve", key)) if server_key.is_none() => {
+                    server_key = Some(cpggym_env::server::curve::parse_z85(key).with_context(|| format!("{}: its curve= key", at()))?);
+                }
+                Some(("curve", _)) => bail!("{}: two curve= keys", at()),
+                _ => bail!("{}: {field:?} is not `curve=KEY` (an endpoint line is `ENDPOINT [curve=KEY]`, a comment starts with #)", at()),
+            }
+        }
+        out.push(Listed { endpoint: endpoint.to_string(), server_key });
+    }
+    Ok(out)
 }
 
 /// Runs `mine` (episode indices) on one server, a batch of its env count at a time.
@@ -497,10 +550,45 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("cpggym-endpoints-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("endpoints");
-        assert_eq!(read_endpoints(&path).unwrap(), Vec::<String>::new());
+        assert_eq!(read_endpoints(&path).unwrap(), Vec::<Listed>::new());
         std::fs::write(&path, "# servers\ntcp://127.0.0.1:5555\n\n  ipc:///tmp/a.sock  # second\n").unwrap();
-        assert_eq!(read_endpoints(&path).unwrap(), ["tcp://127.0.0.1:5555", "ipc:///tmp/a.sock"]);
+        let eps: Vec<String> = read_endpoints(&path).unwrap().into_iter().map(|l| l.endpoint).collect();
+        assert_eq!(eps, ["tcp://127.0.0.1:5555", "ipc:///tmp/a.sock"]);
+        std::fs::write(&path, "tcp://127.0.0.1:1 curve=short\n").unwrap();
+        let e = format!("{:#}", read_endpoints(&path).unwrap_err());
+        assert!(e.contains(path.to_str().unwrap()) && e.contains("line 1") && e.contains("40 Z85"), "{e}");
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn endpoint_lines_may_carry_each_servers_curve_key() {
+        use cpggym_env::server::curve::{z85, KeyPair};
+        // Keys with a # in them (one of Z85's characters), which must not start a comment.
+        let keys: Vec<KeyPair> = std::iter::repeat_with(|| KeyPair::generate().unwrap()).filter(|k| k.public_z85().contains('#')).take(1).chain([KeyPair::generate().unwrap()]).collect();
+        let (a, b) = (z85(&keys[0].public), z85(&keys[1].public));
+        let text = format!("# kept by cpggym.ray\ntcp://10.0.0.1:5000 curve={a}\ntcp://10.0.0.2:5001\n\ttcp://10.0.0.3:5002   curve={b}  # third\n");
+        let got = parse_endpoints(&text).unwrap();
+        assert_eq!(
+            got,
+            [
+                Listed { endpoint: "tcp://10.0.0.1:5000".into(), server_key: Some(keys[0].public) },
+                Listed { endpoint: "tcp://10.0.0.2:5001".into(), server_key: None },
+                Listed { endpoint: "tcp://10.0.0.3:5002".into(), server_key: Some(keys[1].public) },
+            ]
+        );
+        // Each bad line is an error naming its number and its text.
+        for (bad, why) in [
+            (format!("tcp://h:1\ntcp://h:2 curve={}\n", &a[..39]), "40 Z85"),
+            (format!("tcp://h:1\ntcp://h:2 curve={}~\n", &a[..39]), "Z85 character"),
+            ("tcp://h:1\ntcp://h:2 key=abc\n".to_string(), "is not `curve=KEY`"),
+            ("tcp://h:1\ntcp://h:2 extra\n".to_string(), "is not `curve=KEY`"),
+            (format!("tcp://h:1\ntcp://h:2 curve={a} curve={b}\n"), "two curve= keys"),
+            (format!("tcp://h:1\ncurve={a}\n"), "is not an endpoint"),
+        ] {
+            let e = format!("{:#}", parse_endpoints(&bad).unwrap_err());
+            let line = bad.lines().nth(1).unwrap_or_default();
+            assert!(e.contains("line 2") && e.contains(line) && e.contains(why), "{bad:?}: {e}");
+        }
     }
 
     #[test]
@@ -591,5 +679,23 @@ mod tests {
         let got = s.evaluate_worlds(&genomes, &[7]).unwrap();
         assert_eq!(got.len(), 2);
         assert!(got.iter().all(|e| e.fitness.is_finite()), "{got:?}");
+        // The key from the endpoints file's line (as a Ray cluster's servers list theirs),
+        // with no --server-key: the same episodes, the same results.
+        let dir = std::env::temp_dir().join(format!("cpggym-curve-endpoints-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("endpoints.txt");
+        std::fs::write(&file, format!("{} curve={}\n", server.endpoint, z85(&keys.public))).unwrap();
+        let listed = RemoteConfig { connect_seconds: 5.0, endpoints_file: Some(file.clone()), ..RemoteConfig::default() };
+        let mut s = Servers::connect(&[], "bioloid8-arm", &overrides, 2, &listed).unwrap();
+        assert_eq!(s.evaluate_worlds(&genomes, &[7]).unwrap(), got);
+        // A wrong key on the line gets nothing through, and says which key to check.
+        std::fs::write(&file, format!("{} curve={}\n", server.endpoint, KeyPair::generate().unwrap().public_z85())).unwrap();
+        let wrong_line = RemoteConfig { connect_seconds: 1.0, ..listed };
+        let e = match Servers::connect(&[], "bioloid8-arm", &overrides, 1, &wrong_line) {
+            Ok(_) => panic!("a wrong curve= key got through"),
+            Err(e) => format!("{e:#}"),
+        };
+        assert!(e.contains("no CURVE session") && e.contains("curve= key"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

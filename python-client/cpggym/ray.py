@@ -14,6 +14,17 @@ loopback, requires an access token: ``--token``, ``$CPGGYM_TOKEN``, or one made 
 start; the actors hand it to drivers of the cluster (who could run any code there
 anyway), never to the endpoints file.
 
+With ``--curve`` each server also makes its own CURVE key pair on its node
+(``cpggym-server keygen`` into a private temporary folder; the secret key never leaves
+the node) and serves with ``--curve-keys``: every link is then encrypted, and the token
+travels inside it. The public keys go with the endpoints, one line each::
+
+    tcp://10.0.0.7:41233 curve=<the server's public key, 40 Z85 characters>
+
+A line without ``curve=`` is a plain server, as before. The GA's ``--endpoints-file``
+reader, :func:`read_endpoints` and ``cpggym.train --ray`` read this; a comment starts at
+a field that starts with ``#`` (``#`` alone is a Z85 character).
+
 ``serve`` keeps its servers as long as it runs (the actors are owned by it; Ctrl-C stops
 them all). Clients: ``cpggym-ga evolve --ray ADDR`` (it runs ``endpoints --watch``
 beside it, so restarted servers join between generations), ``python -m cpggym.train
@@ -112,11 +123,13 @@ class ServerProcess:
     The actor exits when its server does, so that Ray restarts both (``max_restarts``).
     """
 
-    def __init__(self, token: str, workers: int, extra_args: Optional[List[str]] = None, startup_timeout: float = 60.0):
+    def __init__(self, token: str, workers: int, extra_args: Optional[List[str]] = None, startup_timeout: float = 60.0,
+                 curve: bool = False):
         import subprocess
 
         import ray
 
+        from .client import load_server_key
         from .server import find_server, _set_pdeathsig
 
         self._token = token
@@ -128,8 +141,20 @@ class ServerProcess:
         self._log_path = Path(self._dir) / "server.log"
         log = open(self._log_path, "wb")
         host = f"[{self.node_ip}]" if ":" in self.node_ip else self.node_ip
-        args = [str(find_server()), "serve", "--bind", f"tcp://{host}:*", "--ready-file", str(ready),
-                "--exit-with-parent", str(os.getpid()), "--workers", str(max(1, int(workers)))] + list(extra_args or [])
+        server = str(find_server())
+        self.server_key: Optional[str] = None
+        curve_args: List[str] = []
+        if curve:
+            # A fresh pair for each start (a restarted actor too): the secret key stays in
+            # this node's private temporary folder (mkdtemp: mode 0700, the file 0600).
+            keys = Path(self._dir) / "keys"
+            made = subprocess.run([server, "keygen", str(keys)], stdin=subprocess.DEVNULL, capture_output=True, text=True)
+            if made.returncode != 0:
+                raise RuntimeError(f"cpggym-server keygen on {self.node_ip} failed: {made.stderr.strip()}")
+            self.server_key = load_server_key(keys / "server.key").decode("ascii")
+            curve_args = ["--curve-keys", str(keys)]
+        args = [server, "serve", "--bind", f"tcp://{host}:*", "--ready-file", str(ready),
+                "--exit-with-parent", str(os.getpid()), "--workers", str(max(1, int(workers)))] + curve_args + list(extra_args or [])
         # The token goes by environment, not argv, which other users of the node can read.
         self.proc = subprocess.Popen(args, stdin=subprocess.DEVNULL, stdout=log, stderr=log,
                                      env={**os.environ, "CPGGYM_TOKEN": token}, preexec_fn=_set_pdeathsig)
@@ -157,8 +182,8 @@ class ServerProcess:
 
     def info(self) -> Dict[str, Any]:
         """Where the server listens and what it runs on."""
-        return {"endpoint": self.endpoint, "node_ip": self.node_ip, "node_id": self.node_id, "pid": self.proc.pid,
-                "restarted": self.restarted}
+        return {"endpoint": self.endpoint, "server_key": self.server_key, "node_ip": self.node_ip,
+                "node_id": self.node_id, "pid": self.proc.pid, "restarted": self.restarted}
 
     def token(self) -> str:
         """The servers' access token (for drivers of the cluster)."""
@@ -172,10 +197,61 @@ class ServerProcess:
 
 @dataclass
 class Servers:
-    """Servers found on a cluster: their endpoints, in actor order, and the token."""
+    """Servers found on a cluster: their endpoints, in actor order, and the token;
+    ``server_keys`` has each one's CURVE public key (Z85), None for a plain server."""
     endpoints: List[str]
     token: str
     infos: List[Dict[str, Any]]
+
+    @property
+    def server_keys(self) -> List[Optional[str]]:
+        return [i.get("server_key") for i in self.infos]
+
+    @property
+    def lines(self) -> List[str]:
+        """The endpoints-file lines of the servers (see :func:`endpoint_line`)."""
+        return [endpoint_line(i) for i in self.infos]
+
+
+def endpoint_line(info: Dict[str, Any]) -> str:
+    """A server's line in the endpoints file: its endpoint, and ``curve=KEY`` for a CURVE one."""
+    key = info.get("server_key")
+    return info["endpoint"] + (f" curve={key}" if key else "")
+
+
+def parse_endpoint_line(line: str, where: str = "an endpoints line") -> Optional[Tuple[str, Optional[str]]]:
+    """``(endpoint, server key or None)`` of one endpoints-file line, None for a blank or
+    comment line; anything else is a :class:`CpggymError` naming ``where`` and the line.
+    The GA's reader (agents/src/remote.rs) takes the same lines."""
+    from .client import _z85_key
+
+    fields = []
+    for f in line.split():
+        if f.startswith("#"):
+            break
+        fields.append(f)
+    if not fields:
+        return None
+    ep, key = fields[0], None
+    if "://" not in ep:
+        raise CpggymError(f"{where}: {line.strip()!r}: {ep!r} is not an endpoint (TRANSPORT://ADDRESS)")
+    for f in fields[1:]:
+        name, eq, value = f.partition("=")
+        if name != "curve" or not eq or key is not None:
+            raise CpggymError(f"{where}: {line.strip()!r}: {f!r} is not one `curve=KEY` "
+                              "(a line is `ENDPOINT [curve=KEY]`, a comment starts with #)")
+        key = _z85_key(value, f"{where}: {line.strip()!r}: its curve= key").decode("ascii")
+    return ep, key
+
+
+def read_endpoints(path: Path) -> List[Tuple[str, Optional[str]]]:
+    """The ``(endpoint, server key or None)`` of each server an endpoints file lists."""
+    out = []
+    for n, line in enumerate(Path(path).read_text().splitlines(), 1):
+        got = parse_endpoint_line(line, f"{path} line {n}")
+        if got is not None:
+            out.append(got)
+    return out
 
 
 def _actor_class(cpus: float):
@@ -185,11 +261,13 @@ def _actor_class(cpus: float):
 
 
 def start_servers(n: int, token: Optional[str] = None, cpus_per_server: float = 1.0, named: bool = True,
-                  timeout: float = 120.0, extra_args: Optional[List[str]] = None) -> Tuple[List[Any], Servers]:
+                  timeout: float = 120.0, extra_args: Optional[List[str]] = None,
+                  curve: bool = False) -> Tuple[List[Any], Servers]:
     """Starts ``n`` server actors spread over the nodes (call :func:`connect` first) and
     waits for their endpoints. ``named`` names them ``cpggym-server-<i>`` in the cpggym
     namespace, for other drivers; a second named set on one cluster is refused. Each
     server runs ``ceil(cpus_per_server)`` worker threads, the CPUs Ray gives its actor.
+    ``curve``: each server makes its own CURVE key pair and serves encrypted links only.
     Returns the actor handles (the servers live as long as they) and the servers."""
     ray = _ray()
     if n < 1:
@@ -207,7 +285,7 @@ def start_servers(n: int, token: Optional[str] = None, cpus_per_server: float = 
         opts: Dict[str, Any] = {"scheduling_strategy": "SPREAD"}
         if named:
             opts.update(name=f"{NAME_PREFIX}{i}", namespace=NAMESPACE)
-        actors.append(cls.options(**opts).remote(token, workers, extra_args))
+        actors.append(cls.options(**opts).remote(token, workers, extra_args, curve=curve))
     try:
         infos = ray.get([a.info.remote() for a in actors], timeout=timeout)
     except ray.exceptions.GetTimeoutError:
@@ -256,19 +334,22 @@ def find_servers(timeout: float = 10.0) -> Tuple[List[Any], Servers]:
     return actors, Servers([i["endpoint"] for i in infos], token, infos)
 
 
-def check_health(endpoint: str, token: Optional[str], timeout: float = 5.0) -> Optional[str]:
-    """None if the server at ``endpoint`` answers hello within ``timeout`` seconds, else why not."""
+def check_health(endpoint: str, token: Optional[str], timeout: float = 5.0,
+                 server_key: Optional[str] = None) -> Optional[str]:
+    """None if the server at ``endpoint`` answers hello within ``timeout`` seconds (over
+    CURVE with ``server_key``, its public key), else why not."""
     from .client import Connection
 
     try:
-        Connection(endpoint, timeout=timeout, token=token, hello_timeout=timeout).close()
+        Connection(endpoint, timeout=timeout, token=token, hello_timeout=timeout, server_key=server_key).close()
         return None
     except Exception as e:
         return str(e)
 
 
 def write_endpoints(path: Path, endpoints: List[str]) -> None:
-    """Writes the endpoints file atomically (a reader never sees half of it)."""
+    """Writes the endpoints file atomically (a reader never sees half of it): one line
+    per server, as :func:`endpoint_line` makes them."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
@@ -304,9 +385,10 @@ class HealthWatch:
         self._next = time.monotonic() + self.interval
         from concurrent.futures import ThreadPoolExecutor
 
-        eps = [i["endpoint"] for i in infos]
-        with ThreadPoolExecutor(max_workers=max(1, min(16, len(eps)))) as pool:
-            whys = list(pool.map(lambda ep: check_health(ep, self.token, self.timeout), eps))
+        # A CURVE server is greeted with its own key: without it, it drops the handshake.
+        with ThreadPoolExecutor(max_workers=max(1, min(16, len(infos)))) as pool:
+            whys = list(pool.map(lambda i: check_health(i["endpoint"], self.token, self.timeout, i.get("server_key")),
+                                 infos))
         for info, why in zip(infos, whys):
             ep = info["endpoint"]
             if why is None:
@@ -333,7 +415,8 @@ def follow(actors: List[Any], path: Optional[Path], interval: float = 1.0, on_ch
         infos = current(actors, timeout=min(5.0, max(interval, 0.5)))
         if health is not None:
             health.tick(infos)
-        eps = [i["endpoint"] for i in infos]
+        # Lines, not endpoints: a server restarted on the same port has another key.
+        eps = [endpoint_line(i) for i in infos]
         if eps != last:
             if path is not None:
                 write_endpoints(path, eps)
@@ -346,17 +429,19 @@ def follow(actors: List[Any], path: Optional[Path], interval: float = 1.0, on_ch
 def _serve(a: argparse.Namespace) -> int:
     connect(a.address, a.connect_timeout)
     ray = _ray()
-    actors, servers = start_servers(a.servers, token=a.token, cpus_per_server=a.cpus_per_server, timeout=a.start_timeout)
+    actors, servers = start_servers(a.servers, token=a.token, cpus_per_server=a.cpus_per_server, timeout=a.start_timeout,
+                                    curve=a.curve)
     nodes = len({i["node_id"] for i in servers.infos})
-    for ep in servers.endpoints:
-        why = check_health(ep, servers.token, a.health_timeout)
+    for ep, key in zip(servers.endpoints, servers.server_keys):
+        why = check_health(ep, servers.token, a.health_timeout, key)
         if why:
             for x in actors:
                 ray.kill(x, no_restart=True)
             raise CpggymError(f"server {ep} started but does not answer from here: {why}")
-    print(f"cpggym.ray: {len(actors)} servers on {nodes} node(s) of {a.address}, healthy:", flush=True)
-    for ep in servers.endpoints:
-        print(ep, flush=True)
+    how = "CURVE-encrypted, " if a.curve else ""
+    print(f"cpggym.ray: {len(actors)} servers on {nodes} node(s) of {a.address}, {how}healthy:", flush=True)
+    for line in servers.lines:
+        print(line, flush=True)
     if a.token_file:
         write_token(Path(a.token_file), servers.token)
     stop = threading.Event()
@@ -383,9 +468,9 @@ def _endpoints(a: argparse.Namespace) -> int:
     if a.token_file:
         write_token(Path(a.token_file), servers.token)
     if a.endpoints_file:
-        write_endpoints(Path(a.endpoints_file), servers.endpoints)
-    for ep in servers.endpoints:
-        print(ep, flush=True)
+        write_endpoints(Path(a.endpoints_file), servers.lines)
+    for line in servers.lines:
+        print(line, flush=True)
     if a.watch:
         try:
             follow(actors, Path(a.endpoints_file) if a.endpoints_file else None, a.interval,
@@ -402,7 +487,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     e = sub.add_parser("endpoints", help="print the endpoints of a running serve")
     for q in (s, e):
         q.add_argument("--address", required=True, help="the Ray cluster: its GCS HOST:PORT (as `ray start --head` prints), or auto")
-        q.add_argument("--endpoints-file", help="keep the endpoints in this file, one a line")
+        q.add_argument("--endpoints-file", help="keep the endpoints in this file, one a line (`ENDPOINT [curve=KEY]`)")
         q.add_argument("--token-file", help="write the servers' access token to this file (mode 600)")
         q.add_argument("--connect-timeout", type=float, default=30.0, help="seconds to wait for the cluster")
         q.add_argument("--interval", type=float, default=1.0, help="seconds between looks at the actors")
@@ -410,6 +495,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     s.add_argument("--cpus-per-server", type=float, default=1.0,
                    help="CPUs Ray reserves for each server, and its worker threads (default 1)")
     s.add_argument("--token", default=None, help="access token (default $CPGGYM_TOKEN, else a random one)")
+    s.add_argument("--curve", action="store_true",
+                   help="encrypt every link with CURVE: each server makes its own key pair on its node, and the "
+                        "endpoints carry the public keys (`ENDPOINT curve=KEY`)")
     s.add_argument("--start-timeout", type=float, default=120.0)
     s.add_argument("--health-timeout", type=float, default=10.0, help="seconds a server has to answer hello")
     s.add_argument("--health-interval", type=float, default=15.0, help="seconds between health checks (0: none)")

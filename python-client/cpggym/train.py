@@ -9,7 +9,9 @@ On a Ray cluster (``pip install 'cpggym[ray]'``):
 
 The envs are then spread over cpggym-servers on the cluster's nodes: those of a running
 ``python -m cpggym.ray serve``, or, if none runs, one server per node started for this
-run (``--ray-servers N`` to choose). Every step goes to all servers at once. This is SB3
+run (``--ray-servers N`` to choose; ``--ray-curve`` to encrypt their links). Servers with
+CURVE keys (``serve --curve``) are reached over CURVE, each with its own key. Every step
+goes to all servers at once. This is SB3
 over remote servers, not RLlib, on purpose: PPO here has one learner and a small
 policy, and its time goes to the physics, so what a cluster should spread is the
 physics, which lives in the servers, not the learner; and the run stays the same PPO
@@ -51,18 +53,21 @@ class PPOConfig:
     endpoint: Optional[str] = None
     ray: Optional[str] = None
     ray_servers: int = 0
+    ray_curve: bool = False
     out: str = "runs/ppo"
     progress: bool = True
 
 
-def evaluate(model, cfg: PPOConfig, endpoint: Optional[str] = None, token: Optional[str] = None) -> Dict[str, Any]:
+def evaluate(model, cfg: PPOConfig, endpoint: Optional[str] = None, token: Optional[str] = None,
+             server_key: Optional[str] = None) -> Dict[str, Any]:
     """Runs deterministic episodes on a fresh env (on ``endpoint``, default
-    ``cfg.endpoint``); returns fitness and return statistics."""
+    ``cfg.endpoint``; over CURVE with ``server_key``); returns fitness and return
+    statistics."""
     import gymnasium as gym
     import numpy as np
 
     endpoint = endpoint if endpoint is not None else cfg.endpoint
-    env = gym.make(cfg.env, endpoint=endpoint, token=token, **cfg.kwargs)
+    env = gym.make(cfg.env, endpoint=endpoint, token=token, server_key=server_key, **cfg.kwargs)
     fitness, returns, lengths, falls = [], [], [], 0
     try:
         for ep in range(cfg.eval_episodes):
@@ -91,14 +96,17 @@ def train_ppo(cfg: PPOConfig) -> Dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
     endpoint: Any = cfg.endpoint
     token = None
+    keys: Optional[list] = None
     owned: list = []  # server actors this run started, stopped at its end
     settings = dataclasses.asdict(cfg)
     if cfg.ray is not None:
-        endpoint, token, owned = ray_servers(cfg)
+        endpoint, token, keys, owned = ray_servers(cfg)
         settings["ray_endpoints"] = endpoint
+        # Public keys: no secret, and they say which links were encrypted.
+        settings["ray_server_keys"] = keys
     (out / "config.json").write_text(json.dumps(settings, indent=2))
     try:
-        return _train(cfg, out, endpoint, token)
+        return _train(cfg, out, endpoint, token, keys)
     finally:
         if owned:
             import ray
@@ -108,8 +116,9 @@ def train_ppo(cfg: PPOConfig) -> Dict[str, Any]:
 
 
 def ray_servers(cfg: PPOConfig):
-    """The endpoints and token of servers on the Ray cluster ``cfg.ray``, and the actors
-    started for this run (none when it uses a running ``cpggym.ray serve``)."""
+    """The endpoints, token and CURVE public keys (None for a plain server) of servers on
+    the Ray cluster ``cfg.ray``, and the actors started for this run (none when it uses a
+    running ``cpggym.ray serve``)."""
     from . import ray as cr
 
     cr.connect(cfg.ray)
@@ -117,18 +126,18 @@ def ray_servers(cfg: PPOConfig):
         try:
             _, found = cr.find_servers()
             # More servers than envs: the first ones (each env is on one server for good).
-            return found.endpoints[:cfg.n_envs], found.token, []
+            return found.endpoints[:cfg.n_envs], found.token, found.server_keys[:cfg.n_envs], []
         except cr.NoServers:
             pass
     import ray
 
     n = cfg.ray_servers or max(1, sum(1 for node in ray.nodes() if node.get("Alive")))
     n = min(n, cfg.n_envs)
-    actors, started = cr.start_servers(n, named=False)
-    return started.endpoints, started.token, actors
+    actors, started = cr.start_servers(n, named=False, curve=cfg.ray_curve)
+    return started.endpoints, started.token, started.server_keys, actors
 
 
-def _train(cfg: PPOConfig, out: Path, endpoint: Any, token: Optional[str]) -> Dict[str, Any]:
+def _train(cfg: PPOConfig, out: Path, endpoint: Any, token: Optional[str], keys: Optional[list] = None) -> Dict[str, Any]:
     import torch
     from stable_baselines3 import PPO
 
@@ -137,7 +146,7 @@ def _train(cfg: PPOConfig, out: Path, endpoint: Any, token: Optional[str]) -> Di
     # One torch thread: measured faster than two on a 2-core machine that also runs the
     # server's physics.
     torch.set_num_threads(1)
-    venv = CpggymVecEnv(cfg.env, num_envs=cfg.n_envs, endpoint=endpoint, token=token, **cfg.kwargs)
+    venv = CpggymVecEnv(cfg.env, num_envs=cfg.n_envs, endpoint=endpoint, token=token, server_key=keys, **cfg.kwargs)
     try:
         venv.seed(cfg.seed)
         model = PPO("MlpPolicy", venv, n_steps=cfg.n_steps, batch_size=cfg.batch_size, learning_rate=cfg.learning_rate,
@@ -150,7 +159,8 @@ def _train(cfg: PPOConfig, out: Path, endpoint: Any, token: Optional[str]) -> Di
         venv.close()
     result = {"algorithm": "ppo", "env": cfg.env, "kwargs": cfg.kwargs, "timesteps": cfg.timesteps,
               "train_seconds": wall, "steps_per_second": cfg.timesteps / wall,
-              "evaluation": evaluate(model, cfg, endpoint[0] if isinstance(endpoint, list) else endpoint, token)}
+              "evaluation": evaluate(model, cfg, endpoint[0] if isinstance(endpoint, list) else endpoint, token,
+                                     keys[0] if keys else None)}
     (out / "result.json").write_text(json.dumps(result, indent=2))
     return result
 
@@ -172,6 +182,9 @@ def main(argv=None) -> int:
                      help="spread the envs over cpggym-servers on this Ray cluster (its GCS HOST:PORT)")
     ppo.add_argument("--ray-servers", type=int, default=0,
                      help="with --ray: start this many servers for the run (default: a running serve's, else one a node)")
+    ppo.add_argument("--ray-curve", action="store_true",
+                     help="with --ray, for servers started for the run: encrypt their links with CURVE (a running "
+                          "serve's servers are reached as they serve: over CURVE if it runs with --curve)")
     ppo.add_argument("--out", default=d.out)
     ppo.add_argument("--no-progress", action="store_true")
     a = p.parse_args(argv)
@@ -183,7 +196,8 @@ def main(argv=None) -> int:
         p.error("--kwargs must be a JSON object")
     cfg = PPOConfig(env=a.env, kwargs=kwargs, timesteps=a.timesteps, n_envs=a.n_envs, n_steps=a.n_steps,
                     batch_size=a.batch_size, learning_rate=a.learning_rate, gamma=a.gamma, seed=a.seed,
-                    eval_episodes=a.eval_episodes, endpoint=a.endpoint, ray=a.ray, ray_servers=a.ray_servers, out=a.out,
+                    eval_episodes=a.eval_episodes, endpoint=a.endpoint, ray=a.ray, ray_servers=a.ray_servers,
+                    ray_curve=a.ray_curve, out=a.out,
                     progress=not a.no_progress)
     if a.ray is not None and a.endpoint is not None:
         p.error("--ray and --endpoint: give one")

@@ -90,11 +90,12 @@ class _Fleet:
         if num_envs < s:
             raise ValueError(f"{num_envs} envs over {s} servers: give each server at least one env")
         counts = [num_envs // s + (k < num_envs % s) for k in range(s)]
+        keys = _per_server(server_key, endpoints)
         self.batches: List[_Batch] = []
         try:
-            for ep, n in zip(endpoints, counts):
+            for ep, n, key in zip(endpoints, counts, keys):
                 self.batches.append(_Batch(mode, n, ep, timeout, server_path, token, kwargs, render_mode=render_mode,
-                                           render_size=render_size, server_key=server_key, client_key=client_key))
+                                           render_size=render_size, server_key=key, client_key=client_key if key else None))
         except Exception:
             self.shutdown()
             raise
@@ -143,11 +144,22 @@ class _Fleet:
         self.batches = []
 
 
+def _per_server(server_key: Any, endpoints: Sequence[str]) -> List[Any]:
+    """``server_key`` for each of ``endpoints``: one key (or None) for all, or a list or
+    tuple of one a server (None for a plain one), as the servers of a CURVE Ray cluster
+    have."""
+    if isinstance(server_key, (list, tuple)):
+        if len(server_key) != len(endpoints):
+            raise ValueError(f"{len(server_key)} server keys for {len(endpoints)} endpoints: give one a server")
+        return list(server_key)
+    return [server_key] * len(endpoints)
+
+
 def _open(mode: str, num_envs: int, endpoint: Any, timeout: float, server_path: Optional[str], token: Optional[str],
           kwargs: Dict[str, Any], pin: Any, transport: str, render_mode: Optional[str], render_size: Tuple[int, int],
           server_key: Any = None, client_key: Any = None):
     """One server's batch, or, for a list of endpoints, a fleet over them (``server_key``:
-    their CURVE public key, one for all of them)."""
+    their CURVE public key, one for all of them, or a list of one a server)."""
     if endpoint is not None and not isinstance(endpoint, str):
         eps = list(endpoint)
         if not eps:
@@ -157,6 +169,7 @@ def _open(mode: str, num_envs: int, endpoint: Any, timeout: float, server_path: 
             return _Fleet(mode, num_envs, eps, timeout, server_path, token, kwargs, render_mode, render_size, server_key,
                           client_key)
         endpoint = eps[0]
+        server_key = _per_server(server_key, eps)[0]
     b = _Batch(mode, num_envs, endpoint, timeout, server_path, token, kwargs, pin, transport, render_mode, render_size,
                server_key, client_key)
     b.endpoint = b.conn.endpoint
@@ -184,7 +197,8 @@ try:
         """An SB3 VecEnv over ``num_envs`` server-side envs of one id and config.
 
         ``endpoint`` may be a list: the envs are then spread over those servers and
-        stepped on all of them at once (see ``_Fleet``)."""
+        stepped on all of them at once (see ``_Fleet``); ``server_key`` may then be a
+        list too, each server's CURVE public key (None for a plain one)."""
 
         def __init__(self, env_id: str = "cpggym/BioloidCPG-v0", num_envs: int = 4, endpoint: Optional[str] = None,
                      timeout: float = 120.0, server_path: Optional[str] = None, token: Optional[str] = None,
