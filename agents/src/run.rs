@@ -81,20 +81,25 @@ impl RunConfig {
         let engines: Vec<Option<Engine>> = if robust.engines.is_empty() { vec![None] } else { robust.engines.iter().copied().map(Some).collect() };
         let mut evaluators: Vec<Box<dyn WorldEvaluator>> = Vec::new();
         for engine in engines {
-            let context = || engine.map_or(String::new(), |e| format!("ga.robust.engines: in engine {}", engine_name(e)));
+            // Only a robust run's engine is worth naming: an empty context would print as a
+            // bare ": " before the error.
+            let context = |r: anyhow::Error| match engine {
+                Some(e) => r.context(format!("ga.robust.engines: in engine {}", engine_name(e))),
+                None => r,
+            };
             let mut env = self.env.clone();
             if let Some(e) = engine {
                 env.insert("sim.engine".into(), toml::Value::try_from(e)?);
             }
             if self.endpoints.is_empty() && self.remote.endpoints_file.is_none() {
-                let cfg = self.env_config_with(&env).with_context(context)?;
-                evaluators.push(Box::new(InProcess::new(cfg, self.ga.eval_seed, self.threads).with_context(context)?));
+                let cfg = self.env_config_with(&env).map_err(context)?;
+                evaluators.push(Box::new(InProcess::new(cfg, self.ga.eval_seed, self.threads).map_err(context)?));
             } else {
                 // One batch per server and generation: each batch is a round trip and a
                 // straggler wait.
                 let episodes = self.ga.population * robust.worlds;
                 let per = episodes.div_ceil(self.endpoints.len().max(1)).clamp(1, 64);
-                evaluators.push(Box::new(Servers::connect(&self.endpoints, &self.preset, &env, per, &self.remote).with_context(context)?));
+                evaluators.push(Box::new(Servers::connect(&self.endpoints, &self.preset, &env, per, &self.remote).map_err(context)?));
             }
         }
         Ok(Box::new(Robust::new(evaluators, robust.seeds(self.ga.eval_seed), robust.score)?))
