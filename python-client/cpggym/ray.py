@@ -41,6 +41,7 @@ from __future__ import annotations
 import argparse
 import os
 import secrets
+import shutil
 import signal
 import socket
 import sys
@@ -171,6 +172,8 @@ class ServerProcess:
         self.proc.wait()
         # The server is gone: so goes this actor, and Ray starts both again.
         sys.stderr.write(f"cpggym.ray: server {self.endpoint} exited with {self.proc.returncode}: {self.log_tail()}\n")
+        # The restarted actor makes a new key pair: this one's secret serves no one now.
+        shutil.rmtree(Path(self._dir) / "keys", ignore_errors=True)
         os._exit(1)
 
     def log_tail(self, n: int = 1000) -> str:
@@ -205,6 +208,7 @@ class Servers:
 
     @property
     def server_keys(self) -> List[Optional[str]]:
+        """Each server's CURVE public key (Z85), in the order of ``endpoints``."""
         return [i.get("server_key") for i in self.infos]
 
     @property

@@ -11,13 +11,13 @@ The envs are then spread over cpggym-servers on the cluster's nodes: those of a 
 ``python -m cpggym.ray serve``, or, if none runs, one server per node started for this
 run (``--ray-servers N`` to choose; ``--ray-curve`` to encrypt their links). Servers with
 CURVE keys (``serve --curve``) are reached over CURVE, each with its own key. Every step
-goes to all servers at once. This is SB3
-over remote servers, not RLlib, on purpose: PPO here has one learner and a small
-policy, and its time goes to the physics, so what a cluster should spread is the
-physics, which lives in the servers, not the learner; and the run stays the same PPO
-code, hyperparameters and numbers as on one machine (an env's transitions depend on its
-seeds and actions only, not on the server it runs on), where RLlib would be a second
-PPO implementation, with its own defaults, to compare against the first.
+goes to all servers at once. This is SB3 over remote servers, not RLlib, on purpose:
+PPO here has one learner and a small policy, and its time goes to the physics, so what
+a cluster should spread is the physics, which lives in the servers, not the learner;
+and the run stays the same PPO code, hyperparameters and numbers as on one machine (an
+env's transitions depend on its seeds and actions only, not on the server it runs on),
+where RLlib would be a second PPO implementation, with its own defaults, to compare
+against the first.
 
 Writes TensorBoard logs (``OUT/tb``), the model (``OUT/model.zip``), the run's
 settings (``OUT/config.json``) and the evaluation (``OUT/result.json``): the mean

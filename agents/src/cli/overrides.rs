@@ -29,7 +29,9 @@ pub struct Overrides {
     #[arg(long, value_delimiter = ',')]
     pub endpoint: Vec<String>,
     /// A file of server endpoints, one a line, read again before every generation
-    /// (`remote.endpoints_file`): servers listed there join the run.
+    /// (`remote.endpoints_file`): servers listed there join the run. A line
+    /// `ENDPOINT curve=KEY` names that server's CURVE public key (as `cpggym.ray serve
+    /// --curve` writes them).
     #[arg(long)]
     pub endpoints_file: Option<PathBuf>,
     /// The servers' CURVE public key (`remote.server_key`): the `server.key` file of
