@@ -80,9 +80,12 @@ pub fn parse_z85(text: &str) -> anyhow::Result<[u8; 32]> {
     bytes.try_into().map_err(|_| anyhow::anyhow!("a Z85 key did not decode to 32 bytes"))
 }
 
+/// A 32-byte CURVE key, public or secret.
+type Key = [u8; 32];
+
 /// The keys a certificate names: `public-key` and, in a secret one, `secret-key`. A file
 /// that is one bare Z85 line counts as a public key.
-fn parse_certificate(text: &str) -> anyhow::Result<(Option<[u8; 32]>, Option<[u8; 32]>)> {
+fn parse_certificate(text: &str) -> anyhow::Result<(Option<Key>, Option<Key>)> {
     let (mut public, mut secret) = (None, None);
     let lines: Vec<&str> = text.lines().map(str::trim).filter(|l| !l.is_empty() && !l.starts_with('#')).collect();
     for line in &lines {
