@@ -1,8 +1,13 @@
 //! Contact and limit rows: unilateral constraints on the velocities, built for the points
 //! near the ground and the joints near a limit, and solved by projected Gauss–Seidel
 //! with friction in a circular cone.
+//!
+//! The solver works in the mass matrix factor's coordinates. With M̃ = Lᵀ D L, a row's
+//! velocity under impulses λ is J ν* + ŷᵀ W with y = L⁻ᵀ Jᵀ, ŷ = D⁻¹ y and W = Σ y λ; y is
+//! zero off the DoF path of the row's body, so a row costs two short loops over that path
+//! (at most 12 entries on the Bioloid) instead of a dense M̃⁻¹ Jᵀ over every DoF, and the
+//! velocities are recovered once at the end, ν = ν* + L⁻¹ D⁻¹ W.
 
-use super::dynamics::cholesky_solve;
 use super::workspace::{Row, RowKind, Workspace};
 use super::world::World;
 use crate::robot::engine::contact::TreeContact;
@@ -10,26 +15,37 @@ use rapier3d::glamx::DVec3;
 
 /// The next free row of `rows`, reusing a kept one (the workspace holds as many as a
 /// step can need, so the push is only a safeguard).
-fn next_row<'a>(rows: &'a mut Vec<Row>, num_rows: &mut usize, target: f64, kind: RowKind) -> &'a mut Row {
+fn next_row<'a>(rows: &'a mut Vec<Row>, num_rows: &mut usize, body: usize, target: f64, kind: RowKind) -> &'a mut Row {
     if *num_rows == rows.len() {
         rows.push(Row::with_capacity(0));
     }
     let r = &mut rows[*num_rows];
     *num_rows += 1;
-    r.reset(target, kind);
+    r.reset(body, target, kind);
     r
 }
 
 impl World {
     /// Contact rows for points near the ground and limit rows for joints that would reach
     /// a limit within the step, at the free velocities `ws.nu`.
+    #[inline(never)]
     pub(super) fn build_rows(&self, ws: &mut Workspace) {
         let dt = self.params.dt;
-        let n = self.n;
         let (v, w, nu_free) = (&ws.v, &ws.w, &ws.nu);
         let (rows, num_rows) = (&mut ws.rows, &mut ws.num_rows);
         *num_rows = 0;
         for i in 0..self.bodies.len() {
+            // Most bodies are far from the ground: skip one whose every point is, judged by
+            // a sphere round its origin holding them all, moving at most as fast as the
+            // origin plus |ω| times the sphere's radius. Each point's own test below is
+            // implied, so the skip changes no result.
+            let reach = self.reach[i];
+            if reach.is_finite() {
+                let origin_speed = (v[i] + w[i].cross(self.pos[i] - self.com[i])).length();
+                if self.pos[i].z - reach > self.params.contact.margin + dt * (origin_speed + w[i].length() * reach) + 1e-9 {
+                    continue;
+                }
+            }
             for pt in &self.bodies[i].points {
                 let p = self.pos[i] + self.rot[i] * pt.local;
                 let r = p - self.com[i];
@@ -38,9 +54,9 @@ impl World {
                 if gap > self.params.contact.margin + dt * (-vp.z).max(0.0) {
                     continue;
                 }
-                // The contact point is the sphere's lowest point.
-                let pc = p - DVec3::Z * pt.radius;
-                let rc = pc - self.com[i];
+                // The contact point is the sphere's lowest point; DoF c moves it at
+                // v_c + ω_c × u, so J_c = dir·v_c + ω_c·(u × dir).
+                let u = p - DVec3::Z * pt.radius - self.root_pos;
                 let normal = *num_rows;
                 for (dir, kind) in [
                     (DVec3::Z, RowKind::Unilateral { body: i }),
@@ -48,13 +64,18 @@ impl World {
                     (DVec3::Y, RowKind::FrictionY),
                 ] {
                     let target = if dir == DVec3::Z { normal_target(&self.params.contact, gap, vp.z, dt, self.params.restitution, self.params.contact_stiffness_scale) } else { 0.0 };
-                    let row = next_row(rows, num_rows, target, kind);
-                    row.cols.extend(self.cols[i].iter().zip(&self.jac[i]).map(|(&c, &(jv, jw))| (c, (jv + jw.cross(rc)).dot(dir))));
+                    let arm = u.cross(dir);
+                    let row = next_row(rows, num_rows, i, target, kind);
+                    row.y.extend(self.cols[i].iter().map(|&c| {
+                        let (om, vc) = self.motion[c];
+                        dir.dot(vc) + om.dot(arm)
+                    }));
                 }
             }
         }
         for (d, dr) in self.drives.iter().enumerate() {
             let k = self.nr + d;
+            let body = self.dof_body[d];
             let (q, qd) = (self.q[d], nu_free[k]);
             for (sign, gap) in [(1.0, q - dr.limits[0]), (-1.0, dr.limits[1] - q)] {
                 let closing = -sign * qd;
@@ -62,45 +83,59 @@ impl World {
                     continue;
                 }
                 let target = normal_target(&self.params.contact, gap, sign * qd, dt, 0.0, 1.0);
-                next_row(rows, num_rows, target, RowKind::Unilateral { body: usize::MAX }).cols.push((k, sign));
+                // The body's columns end with its own DoF, k.
+                let row = next_row(rows, num_rows, body, target, RowKind::Unilateral { body: usize::MAX });
+                let m = self.cols[body].len();
+                row.y.resize(m, 0.0);
+                row.y[m - 1] = sign;
             }
         }
         for r in &mut rows[..*num_rows] {
-            let x = &mut r.minv_jt;
-            x.clear();
-            x.resize(n, 0.0);
-            for &(c, j) in &r.cols {
-                x[c] = j;
-            }
-            cholesky_solve(&ws.mass, n, x);
-            let d: f64 = r.cols.iter().map(|&(c, j)| j * x[c]).sum();
+            let cols = &self.cols[r.body];
+            r.free = r.y.iter().zip(cols).map(|(&j, &c)| j * nu_free[c]).sum();
+            ws.mass.solve_lt_on_path(cols, &mut r.y);
+            r.y_hat.extend(r.y.iter().zip(cols).map(|(&y, &c)| y * ws.mass.inv_d(c)));
+            let d: f64 = r.y.iter().zip(&r.y_hat).map(|(a, b)| a * b).sum();
             r.inv_diag = if d > 1e-12 { 1.0 / d } else { 0.0 };
         }
     }
 
-    /// Projected Gauss–Seidel over this step's rows, updating `ws.nu`.
+    /// Projected Gauss–Seidel over this step's rows, then `ws.nu` updated by their
+    /// impulses.
+    #[inline(never)]
     pub(super) fn solve_rows(&self, ws: &mut Workspace) {
         let rows = &mut ws.rows[..ws.num_rows];
-        let nu = &mut ws.nu[..];
+        let acc = &mut ws.impulse_lt[..];
+        acc.iter_mut().for_each(|x| *x = 0.0);
+        if rows.is_empty() {
+            return;
+        }
+        let cols = &self.cols;
+        let vel = |r: &Row, acc: &[f64]| r.free + r.y_hat.iter().zip(&cols[r.body]).map(|(&h, &c)| h * acc[c]).sum::<f64>();
+        let push = |r: &Row, delta: f64, acc: &mut [f64]| {
+            if delta != 0.0 {
+                for (&y, &c) in r.y.iter().zip(&cols[r.body]) {
+                    acc[c] += delta * y;
+                }
+            }
+        };
         for _ in 0..self.params.contact.sweeps {
             let mut k = 0;
             while k < rows.len() {
                 match rows[k].kind {
                     RowKind::Unilateral { .. } => {
                         let r = &mut rows[k];
-                        let vel: f64 = r.cols.iter().map(|&(c, j)| j * nu[c]).sum();
-                        let new = (r.impulse + (r.target - vel) * r.inv_diag).max(0.0);
+                        let new = (r.impulse + (r.target - vel(r, acc)) * r.inv_diag).max(0.0);
                         let delta = new - r.impulse;
                         r.impulse = new;
-                        axpy(delta, &r.minv_jt, nu);
+                        push(r, delta, acc);
                         k += 1;
                     }
                     RowKind::FrictionX { normal, mu } => {
                         let limit = mu * rows[normal].impulse;
                         let (rx, ry) = rows.split_at_mut(k + 1);
                         let (rx, ry) = (&mut rx[k], &mut ry[0]);
-                        let vx: f64 = rx.cols.iter().map(|&(c, j)| j * nu[c]).sum();
-                        let vy: f64 = ry.cols.iter().map(|&(c, j)| j * nu[c]).sum();
+                        let (vx, vy) = (vel(rx, acc), vel(ry, acc));
                         let mut ix = rx.impulse - vx * rx.inv_diag;
                         let mut iy = ry.impulse - vy * ry.inv_diag;
                         let norm = (ix * ix + iy * iy).sqrt();
@@ -109,8 +144,8 @@ impl World {
                             ix *= s;
                             iy *= s;
                         }
-                        axpy(ix - rx.impulse, &rx.minv_jt, nu);
-                        axpy(iy - ry.impulse, &ry.minv_jt, nu);
+                        push(rx, ix - rx.impulse, acc);
+                        push(ry, iy - ry.impulse, acc);
                         rx.impulse = ix;
                         ry.impulse = iy;
                         k += 2;
@@ -119,7 +154,12 @@ impl World {
                 }
             }
         }
-    }}
+        ws.mass.solve_dl(acc);
+        for (v, dv) in ws.nu.iter_mut().zip(acc.iter()) {
+            *v += dv;
+        }
+    }
+}
 
 /// The least normal velocity allowed at a gap: close a positive gap exactly within the
 /// step, push a penetration out gently (faster by `stiffness_scale`, never more than the
@@ -133,14 +173,6 @@ fn normal_target(c: &TreeContact, gap: f64, normal_velocity: f64, dt: f64, resti
         t.max(-restitution * normal_velocity)
     } else {
         t
-    }
-}
-
-fn axpy(a: f64, x: &[f64], y: &mut [f64]) {
-    if a != 0.0 {
-        for (yi, xi) in y.iter_mut().zip(x) {
-            *yi += a * xi;
-        }
     }
 }
 

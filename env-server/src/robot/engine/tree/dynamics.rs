@@ -1,10 +1,15 @@
-//! Dynamics of the tree: the joint-space mass matrix, the generalized forces, the servo
-//! drives folded in implicitly, and the free velocities they give.
+//! Dynamics of the tree: the joint-space mass matrix by composite rigid bodies, the
+//! generalized forces, the servo drives folded in implicitly, and the free velocities
+//! they give.
 //!
-//! M is assembled from each body's Jacobian, which has only the columns of the root and
-//! the body's ancestors' joints: that sparsity is why this engine is fast.
+//! Everything is in world axes about one reference point, the root's origin: a
+//! subtree's inertia about it is then a plain sum of its bodies' (mass, first moment,
+//! rotational inertia), and M[k][j] = s_jᵀ I_k s_k for DoF j on DoF k's path, with I_k the
+//! inertia of DoF k's subtree and s the DoFs' motion axes. That costs one 6-vector per DoF
+//! and one dot product per ancestor, where projecting every body's Jacobian (the first
+//! version) cost a product per pair of its columns.
 
-use super::workspace::Workspace;
+use super::workspace::{Composite, Workspace};
 use super::world::World;
 use rapier3d::glamx::{DMat3, DQuat, DVec3};
 
@@ -14,35 +19,51 @@ fn world_inertia(rot: DQuat, diag: DVec3) -> DMat3 {
 }
 
 impl World {
-    /// The mass matrix with the drives on its diagonal (lower triangle mirrored), and the
-    /// generalized forces f = τ − h + external, into `ws.mass` and `ws.f`. Consumes the
-    /// external forces.
+    /// The mass matrix with the drives on its diagonal and the generalized forces
+    /// f = τ − h + external, into `ws.mass` and `ws.f`. Consumes the external forces.
+    #[inline(never)]
     pub(super) fn assemble(&mut self, ws: &mut Workspace, targets: &[f64]) {
         let dt = self.params.dt;
-        let n = self.n;
-        let (m, f) = (&mut ws.mass, &mut ws.f);
-        m.iter_mut().for_each(|x| *x = 0.0);
-        f.iter_mut().for_each(|x| *x = 0.0);
+        let r0 = self.root_pos;
+        // Each body's inertia and bias wrench about the root origin, then summed up the
+        // tree so that each body holds its subtree's.
         for i in 0..self.bodies.len() {
             let b = &self.bodies[i];
             let inertia = world_inertia(self.rot[i], b.inertia);
-            let lin = b.mass * (ws.acc[i] - self.params.gravity)
-                - self.external.iter().filter(|e| e.0 == i).fold(DVec3::ZERO, |s, e| s + e.1);
+            let c = self.com[i] - r0;
+            let lin = b.mass * (ws.acc[i] - self.params.gravity) - self.external.iter().filter(|e| e.0 == i).fold(DVec3::ZERO, |s, e| s + e.1);
             let ang = inertia * ws.alpha[i] + ws.w[i].cross(inertia * ws.w[i]);
-            let cols = &self.cols[i];
-            let jac = &self.jac[i];
-            for (a, &ca) in cols.iter().enumerate() {
-                let (va, wa) = jac[a];
-                f[ca] -= va.dot(lin) + wa.dot(ang);
-                let mva = va * b.mass;
-                let iwa = inertia * wa;
-                for (bb, &cb) in cols.iter().enumerate().take(a + 1) {
-                    let (vb, wb) = jac[bb];
-                    m[ca * n + cb] += mva.dot(vb) + iwa.dot(wb);
-                }
-            }
+            // Parallel axes: I + m (|c|² 1 − c cᵀ).
+            let shift = DMat3::from_diagonal(DVec3::splat(c.length_squared())) - DMat3::from_cols(c * c.x, c * c.y, c * c.z);
+            ws.composite[i] = Composite { mass: b.mass, moment: c * b.mass, inertia: inertia + shift * b.mass, force: lin, torque: ang + c.cross(lin) };
         }
         self.external.clear();
+        for i in (1..self.bodies.len()).rev() {
+            if let Some(p) = self.bodies[i].parent {
+                let ci = ws.composite[i];
+                let cp = &mut ws.composite[p];
+                cp.mass += ci.mass;
+                cp.moment += ci.moment;
+                cp.inertia += ci.inertia;
+                cp.force += ci.force;
+                cp.torque += ci.torque;
+            }
+        }
+        let m = &mut ws.mass;
+        for k in 0..self.n {
+            let c = &ws.composite[self.dof_owner[k]];
+            let (om, v) = self.motion[k];
+            // The momentum of the subtree moving along s_k: angular about r0, and linear.
+            let ang = c.inertia * om + c.moment.cross(v);
+            let lin = v * c.mass + om.cross(c.moment);
+            ws.f[k] = -(om.dot(c.torque) + v.dot(c.force));
+            let (path, lower, diag) = m.row_with_path_mut(k);
+            *diag = om.dot(ang) + v.dot(lin);
+            for (x, &j) in lower.iter_mut().zip(path) {
+                let (oj, vj) = self.motion[j];
+                *x = oj.dot(ang) + vj.dot(lin);
+            }
+        }
 
         // Joint drives: armature, implicit servo spring and back-EMF damping.
         for (d, dr) in self.drives.iter().enumerate() {
@@ -60,71 +81,23 @@ impl World {
                     tau += dr.torque_limit.copysign(drive);
                 }
             }
-            f[k] += tau;
-            m[k * n + k] += diag;
-        }
-        for a in 0..n {
-            for b in 0..a {
-                m[b * n + a] = m[a * n + b];
-            }
+            ws.f[k] += tau;
+            *ws.mass.row_mut(k).1 += diag;
         }
     }
 
     /// Factorises M and takes the unconstrained step: `ws.nu = ν + dt·M⁻¹f`. False when M
     /// is not positive definite (non-finite state).
+    #[inline(never)]
     pub(super) fn free_velocities(&self, ws: &mut Workspace) -> bool {
-        let n = self.n;
-        if !cholesky(&mut ws.mass, n) {
+        if !ws.mass.factor() {
             return false;
         }
-        cholesky_solve(&ws.mass, n, &mut ws.f);
+        ws.mass.solve(&mut ws.f);
         let dt = self.params.dt;
         for ((next, v), a) in ws.nu.iter_mut().zip(&self.nu).zip(&ws.f) {
             *next = v + dt * a;
         }
         true
-    }
-}
-
-/// In-place Cholesky factorisation of the symmetric n×n row-major `m` (lower factor
-/// written over the lower triangle). False if not positive definite.
-pub(super) fn cholesky(m: &mut [f64], n: usize) -> bool {
-    for j in 0..n {
-        let mut d = m[j * n + j];
-        for k in 0..j {
-            d -= m[j * n + k] * m[j * n + k];
-        }
-        // NaN fails this test too, as it must.
-        if d.is_nan() || d <= 0.0 {
-            return false;
-        }
-        let d = d.sqrt();
-        m[j * n + j] = d;
-        for i in j + 1..n {
-            let mut s = m[i * n + j];
-            for k in 0..j {
-                s -= m[i * n + k] * m[j * n + k];
-            }
-            m[i * n + j] = s / d;
-        }
-    }
-    true
-}
-
-/// Solves `L Lᵀ x = b` in place with the factor from [`cholesky`].
-pub(super) fn cholesky_solve(l: &[f64], n: usize, b: &mut [f64]) {
-    for i in 0..n {
-        let mut s = b[i];
-        for k in 0..i {
-            s -= l[i * n + k] * b[k];
-        }
-        b[i] = s / l[i * n + i];
-    }
-    for i in (0..n).rev() {
-        let mut s = b[i];
-        for k in i + 1..n {
-            s -= l[k * n + i] * b[k];
-        }
-        b[i] = s / l[i * n + i];
     }
 }

@@ -1,4 +1,4 @@
-//! Kinematics of the tree: poses and Jacobians from the coordinates, velocities and bias
+//! Kinematics of the tree: poses and motion axes from the coordinates, velocities and bias
 //! accelerations down the tree, and positions from velocities.
 
 use super::workspace::Workspace;
@@ -6,7 +6,9 @@ use super::world::World;
 use rapier3d::glamx::{DQuat, DVec3};
 
 impl World {
-    /// Poses, centres of mass, joint axes and Jacobians of the current coordinates.
+    /// Poses, centres of mass, joint axes and every DoF's motion axis of the current
+    /// coordinates.
+    #[inline(never)]
     pub(super) fn kinematics(&mut self) {
         for i in 0..self.bodies.len() {
             let b = &self.bodies[i];
@@ -26,45 +28,49 @@ impl World {
             self.rot[i] = r;
             self.com[i] = p + r * b.com;
         }
-        // Jacobian columns of each body's centre of mass.
-        for i in 0..self.bodies.len() {
-            let c = self.com[i];
-            for (k, &col) in self.cols[i].iter().enumerate() {
-                self.jac[i][k] = if col < self.root_lin.len() {
-                    (self.root_lin[col], DVec3::ZERO)
-                } else if col < self.nr {
-                    let a = self.root_ang[col - self.root_lin.len()];
-                    (a.cross(c - self.root_pos), a)
-                } else {
-                    let j = self.dof_body[col - self.nr];
-                    let a = self.axis[j];
-                    (a.cross(c - self.anchor[j]), a)
-                };
-            }
+        // A joint turns its subtree about its axis through its anchor: the body-fixed point
+        // at the root origin then moves at axis × (root origin − anchor). The root's own
+        // axes do not depend on the coordinates (set in `World::new`).
+        for d in 0..self.q.len() {
+            let b = self.dof_body[d];
+            let a = self.axis[b];
+            self.motion[self.nr + d] = (a, a.cross(self.root_pos - self.anchor[b]));
         }
     }
 
     /// Each body's velocity and the accelerations ν would give it if ν̇ were zero (the
     /// centripetal and Coriolis parts), parents before children.
+    #[inline(never)]
     pub(super) fn bias_accelerations(&self, ws: &mut Workspace) {
         let (w, v, alpha, acc) = (&mut ws.w, &mut ws.v, &mut ws.alpha, &mut ws.acc);
+        let nl = self.root_lin.len();
         for i in 0..self.bodies.len() {
-            let (vi, wi) = self.body_velocity(i);
-            v[i] = vi;
-            w[i] = wi;
             match self.bodies[i].parent {
                 None => {
+                    let mut wi = DVec3::ZERO;
+                    for (k, a) in self.root_ang.iter().enumerate() {
+                        wi += *a * self.nu[nl + k];
+                    }
+                    let mut vo = DVec3::ZERO;
+                    for (k, a) in self.root_lin.iter().enumerate() {
+                        vo += *a * self.nu[k];
+                    }
                     let r = self.com[i] - self.root_pos;
+                    w[i] = wi;
+                    v[i] = vo + wi.cross(r);
                     alpha[i] = DVec3::ZERO;
                     acc[i] = wi.cross(wi.cross(r));
                 }
                 Some(p) => {
                     let o = self.anchor[i];
                     let rp = o - self.com[p];
-                    let a_o = acc[p] + alpha[p].cross(rp) + w[p].cross(w[p].cross(rp));
                     let qd = self.bodies[i].dof.map_or(0.0, |d| self.nu[self.nr + d]);
-                    alpha[i] = alpha[p] + w[p].cross(self.axis[i] * qd);
+                    let wi = w[p] + self.axis[i] * qd;
                     let rc = self.com[i] - o;
+                    w[i] = wi;
+                    v[i] = v[p] + w[p].cross(rp) + wi.cross(rc);
+                    let a_o = acc[p] + alpha[p].cross(rp) + w[p].cross(w[p].cross(rp));
+                    alpha[i] = alpha[p] + w[p].cross(self.axis[i] * qd);
                     acc[i] = a_o + alpha[i].cross(rc) + wi.cross(wi.cross(rc));
                 }
             }
@@ -72,6 +78,7 @@ impl World {
     }
 
     /// Moves the root and the joints by one step of the current velocities.
+    #[inline(never)]
     pub(super) fn integrate_positions(&mut self) {
         let dt = self.params.dt;
         for (k, a) in self.root_lin.iter().enumerate() {

@@ -3,19 +3,21 @@
 //!
 //! Why our own: rapier's multibody builds its mass matrix densely, every link's
 //! Jacobian over all 24 DoF, and that alone was half of every step (docs/benchmarks.md).
-//! Here a link's Jacobian has only the columns of its ancestors' joints and the root,
+//! Here a link moves with only its ancestors' joints and the root,
 //! and everything the Bioloid needs is all there is: revolute joints with armature and
 //! an implicit AX-12A servo, joint limits, and point contacts of boxes and rod tips
 //! against the plane z = 0 with Coulomb friction.
 //!
 //! The engine itself is split by concept: [`world`] (the tree, its state and one step),
-//! `kinematics` (poses, Jacobians and velocities down the tree), `dynamics` (mass
-//! matrix, bias forces, the servo drives and the factorisation), `contact` (contact and
-//! limit rows, solved by projected Gauss–Seidel) and `workspace` (the buffers a step
+//! `kinematics` (poses, motion axes and velocities down the tree), `dynamics` (mass
+//! matrix by composite rigid bodies, bias forces, the servo drives), `factor` (the mass
+//! matrix packed with the tree's sparsity, and its LᵀDL factorisation), `contact` (contact
+//! and limit rows, solved by projected Gauss–Seidel) and `workspace` (the buffers a step
 //! shares, allocated once). This file builds the Bioloid in it.
 
 mod contact;
 mod dynamics;
+mod factor;
 mod kinematics;
 pub mod world;
 mod workspace;

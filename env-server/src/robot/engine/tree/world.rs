@@ -3,22 +3,27 @@
 //!
 //! One step (semi-implicit Euler, velocity-level constraints):
 //! 1. velocities and bias accelerations down the tree (`kinematics`);
-//! 2. the joint-space mass matrix M and the generalized forces: gravity, Coriolis,
-//!    centrifugal and external (`dynamics`);
+//! 2. the joint-space mass matrix M by composite rigid bodies, and the generalized
+//!    forces: gravity, Coriolis, centrifugal and external (`dynamics`);
 //! 3. the servo as an implicit spring-damper: `k·dt² + d·dt` on M's diagonal, so the
 //!    stiff servo is stable at any step; a joint whose drive would exceed the torque
 //!    limit gets the limit as an explicit torque instead (`dynamics`);
-//! 4. free velocities `ν* = ν + dt·M̃⁻¹(τ − h)` by a Cholesky factorisation (`dynamics`);
+//! 4. free velocities `ν* = ν + dt·M̃⁻¹(τ − h)` by an LᵀDL factorisation that keeps the
+//!    tree's sparsity (`factor`);
 //! 5. projected Gauss–Seidel over the contact and limit rows, each unilateral with a
 //!    speculative margin (a gap closes exactly at the step that reaches it, so nothing
 //!    overshoots) and Baumgarte push-out of any residual penetration; friction in a
-//!    circular cone (`contact`);
+//!    circular cone; solved in the factor's coordinates (`contact`);
 //! 6. positions from the new velocities, and the kinematics of the new state.
+//!
+//! The stages are kept out of line (`#[inline(never)]`) so that a profile of a step names
+//! them; seven calls a step cost nothing measurable.
 //!
 //! Everything is plain sequential f64 arithmetic: the same inputs give the same bits.
 //! Every buffer a step needs is allocated when the world is built ([`Workspace`]), so a
 //! step allocates nothing once its contact rows have been seen once.
 
+use super::factor::TreeMatrix;
 use super::workspace::Workspace;
 use crate::error::ConfigError;
 use crate::robot::engine::contact::TreeContact;
@@ -127,6 +132,9 @@ pub struct World {
     pub(super) cols: Vec<Vec<usize>>,
     /// The body whose joint each joint coordinate is.
     pub(super) dof_body: Vec<usize>,
+    /// The body each generalized velocity moves with its subtree: the root for the root's
+    /// DoF, then `dof_body`.
+    pub(super) dof_owner: Vec<usize>,
     // State.
     pub(super) root_pos: DVec3,
     pub(super) root_rot: DQuat,
@@ -138,11 +146,15 @@ pub struct World {
     pub(super) pos: Vec<DVec3>,
     pub(super) rot: Vec<DQuat>,
     pub(super) com: Vec<DVec3>,
-    /// Each body's Jacobian columns (linear velocity of its centre of mass, angular velocity), parallel to `cols`.
-    pub(super) jac: Vec<Vec<(DVec3, DVec3)>>,
+    /// Each generalized velocity's motion axis in world axes: (angular velocity, velocity
+    /// of the body-fixed point at the root origin) per unit rate.
+    pub(super) motion: Vec<(DVec3, DVec3)>,
     /// Joint anchor and world axis of each body's joint.
     pub(super) anchor: Vec<DVec3>,
     pub(super) axis: Vec<DVec3>,
+    /// Radius round each body's origin that holds all its contact points with their
+    /// spheres (`-inf` for a body with none): the contact rows' cull.
+    pub(super) reach: Vec<f64>,
     /// Normal impulse carried by each body's ground contacts in the last step (N·s).
     pub(super) contact_impulse: Vec<f64>,
     /// Forces (N) at bodies' centres of mass for the next step.
@@ -175,29 +187,48 @@ impl World {
         let (root_lin, root_ang) = root.axes();
         let nr = root_lin.len() + root_ang.len();
         let n = nr + drives.len();
+        // A body's columns are its deepest DoF's path then that DoF, root first: DoF
+        // numbers must grow down the tree, which is what the factor's packing needs.
         let mut cols: Vec<Vec<usize>> = Vec::with_capacity(bodies.len());
-        for b in &bodies {
-            let mut c = match b.parent {
+        let mut dof_parent: Vec<Option<usize>> = (0..nr).map(|k| k.checked_sub(1)).collect();
+        dof_parent.resize(n, None);
+        for (i, b) in bodies.iter().enumerate() {
+            let mut c: Vec<usize> = match b.parent {
                 None => (0..nr).collect(),
                 Some(p) => cols[p].clone(),
             };
             if let Some(d) = b.dof {
+                if c.last().is_some_and(|&last| last >= nr + d) {
+                    return Err(ConfigError::new("model", format!("body {i}: DoF {d} must come after its ancestors' DoF")));
+                }
+                dof_parent[nr + d] = c.last().copied();
                 c.push(nr + d);
             }
-            c.sort_unstable();
             cols.push(c);
         }
+        let mass = TreeMatrix::new(&dof_parent)?;
         let nb = bodies.len();
-        let mut dof_body = vec![0; drives.len()];
+        let mut dof_body = vec![usize::MAX; drives.len()];
         for (i, b) in bodies.iter().enumerate() {
             if let Some(d) = b.dof {
+                if dof_body[d] != usize::MAX {
+                    return Err(ConfigError::new("model", format!("DoF {d} belongs to two bodies")));
+                }
                 dof_body[d] = i;
             }
         }
+        if let Some(d) = dof_body.iter().position(|&b| b == usize::MAX) {
+            return Err(ConfigError::new("model", format!("DoF {d} has no body")));
+        }
+        let dof_owner: Vec<usize> = std::iter::repeat_n(0, nr).chain(dof_body.iter().copied()).collect();
+        // The root's motion axes do not change: linear ones move the root origin, angular
+        // ones turn about it.
+        let motion: Vec<(DVec3, DVec3)> = root_lin.iter().map(|&a| (DVec3::ZERO, a)).chain(root_ang.iter().map(|&a| (a, DVec3::ZERO))).chain(std::iter::repeat_n((DVec3::ZERO, DVec3::ZERO), drives.len())).collect();
         let max_rows = 3 * bodies.iter().map(|b| b.points.len()).sum::<usize>() + 2 * drives.len();
         let mut w = Self {
             dof_body,
-            jac: cols.iter().map(|c| vec![(DVec3::ZERO, DVec3::ZERO); c.len()]).collect(),
+            dof_owner,
+            motion,
             cols,
             drives,
             params,
@@ -214,7 +245,8 @@ impl World {
             com: vec![DVec3::ZERO; nb],
             anchor: vec![DVec3::ZERO; nb],
             axis: vec![DVec3::ZERO; nb],
-            ws: Workspace::new(nb, n, max_rows),
+            ws: Workspace::new(nb, mass, max_rows),
+            reach: bodies.iter().map(|b| b.points.iter().map(|p| p.local.length() + p.radius).fold(f64::NEG_INFINITY, f64::max)).collect(),
             contact_impulse: vec![0.0; nb],
             // Room for the pushes of a step, so that the first one does not allocate.
             external: Vec::with_capacity(4),
@@ -246,11 +278,13 @@ impl World {
 
     /// Linear velocity of a body's centre of mass and its angular velocity (world).
     pub fn body_velocity(&self, body: usize) -> (DVec3, DVec3) {
+        let r = self.com[body] - self.root_pos;
         let mut v = DVec3::ZERO;
         let mut w = DVec3::ZERO;
-        for (&c, &(jv, jw)) in self.cols[body].iter().zip(&self.jac[body]) {
-            v += jv * self.nu[c];
-            w += jw * self.nu[c];
+        for &c in &self.cols[body] {
+            let (om, vc) = self.motion[c];
+            v += (vc + om.cross(r)) * self.nu[c];
+            w += om * self.nu[c];
         }
         (v, w)
     }
@@ -287,7 +321,7 @@ impl World {
             self.solve_rows(&mut ws);
             self.contact_impulse.iter_mut().for_each(|x| *x = 0.0);
             for r in &ws.rows[..ws.num_rows] {
-                if let Some(body) = r.body() {
+                if let Some(body) = r.contact_body() {
                     self.contact_impulse[body] += r.impulse;
                 }
             }
@@ -306,6 +340,7 @@ impl World {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rapier3d::glamx::DMat3;
 
     fn pendulum(root: RootJoint) -> World {
         // A 1 kg point-ish bob 0.5 m below a revolute joint about y on a fixed root.
@@ -366,6 +401,101 @@ mod tests {
         };
         let (coarse, fine) = (drift(1e-3), drift(1e-4));
         assert!(fine < 1e-3 && fine < coarse / 5.0, "relative drift {coarse} at 1 ms, {fine} at 0.1 ms");
+    }
+
+    /// A free-floating branched tree: a chain of three off the root, a branch of two, and
+    /// a welded body, with offset centres of mass, full inertias and tilted joint frames.
+    fn branched() -> World {
+        let body = |parent: usize, dof: Option<usize>, at: [f64; 3], axis: DVec3, mass: f64| Body {
+            parent: Some(parent),
+            origin: (DVec3::from_array(at), DQuat::from_rotation_z(0.3 * mass)),
+            dof,
+            axis: axis.normalize(),
+            mass,
+            com: DVec3::new(0.01, -0.02, -0.04) * mass,
+            inertia: DVec3::new(2e-4, 3e-4, 1e-4) * mass,
+            points: vec![],
+        };
+        let bodies = vec![
+            Body { parent: None, origin: (DVec3::ZERO, DQuat::IDENTITY), dof: None, axis: DVec3::X, mass: 1.2, com: DVec3::new(0.02, 0.0, 0.03), inertia: DVec3::new(3e-3, 2e-3, 4e-3), points: vec![] },
+            body(0, Some(0), [0.05, 0.04, -0.05], DVec3::new(0.0, 1.0, 0.2), 0.3),
+            body(1, Some(1), [0.0, 0.0, -0.08], DVec3::X, 0.25),
+            body(2, Some(2), [0.01, 0.0, -0.07], DVec3::new(0.3, 1.0, 0.0), 0.2),
+            body(0, Some(3), [-0.05, 0.04, 0.05], DVec3::Z, 0.15),
+            body(4, None, [0.0, 0.06, 0.0], DVec3::X, 0.1),
+            body(5, Some(4), [0.0, 0.03, 0.0], DVec3::Y, 0.12),
+        ];
+        let drive = JointDrive { limits: [-10.0, 10.0], armature: 0.0, damping: 0.0, stiffness: 0.0, torque_limit: 0.0 };
+        let params = WorldParams { dt: 1e-3, gravity: DVec3::new(0.0, 0.0, -9.81), restitution: 0.0, contact: TreeContact::default(), contact_stiffness_scale: 1.0 };
+        let q = vec![0.4, -0.7, 1.1, 0.25, -0.5];
+        let mut w = World::new(bodies, vec![drive; 5], RootJoint::Free, params, DVec3::new(0.3, -0.2, 1.0), DQuat::from_euler(rapier3d::glamx::EulerRot::XYZ, 0.2, -0.3, 0.5), q).unwrap();
+        w.nu = vec![0.3, -0.1, 0.2, 1.5, -0.8, 0.6, 2.0, -1.0, 0.7, -2.5, 1.2];
+        w
+    }
+
+    #[test]
+    fn the_composite_body_mass_matrix_gives_the_bodies_kinetic_energy() {
+        // νᵀ M ν from the packed matrix against Σ m|v|² + ωᵀIω of the velocities the
+        // recursion down the tree gives: a wrong entry anywhere shows for some ν.
+        let mut w = branched();
+        let mut ws = std::mem::take(&mut w.ws);
+        for trial in 0..5 {
+            for (k, x) in w.nu.iter_mut().enumerate() {
+                *x = ((k * 7 + trial * 3) as f64).sin() * 2.0;
+            }
+            w.bias_accelerations(&mut ws);
+            w.assemble(&mut ws, &[]);
+            let mut quad = 0.0;
+            for k in 0..w.n {
+                let (path, lower, diag) = ws.mass.row_with_path_mut(k);
+                quad += *diag * w.nu[k] * w.nu[k];
+                for (&j, &m) in path.iter().zip(lower.iter()) {
+                    quad += 2.0 * m * w.nu[k] * w.nu[j];
+                }
+            }
+            let mut twice_energy = 0.0;
+            for (i, b) in w.bodies.iter().enumerate() {
+                let r = DMat3::from_quat(w.rot[i]);
+                let inertia = r * DMat3::from_diagonal(b.inertia) * r.transpose();
+                twice_energy += b.mass * ws.v[i].length_squared() + ws.w[i].dot(inertia * ws.w[i]);
+            }
+            assert!((quad / twice_energy - 1.0).abs() < 1e-12, "trial {trial}: νᵀMν {quad} against 2T {twice_energy}");
+        }
+    }
+
+    #[test]
+    fn the_generalized_gravity_force_is_the_potential_energy_s_slope() {
+        let mut w = branched();
+        w.nu.iter_mut().for_each(|x| *x = 0.0);
+        let mut ws = std::mem::take(&mut w.ws);
+        w.bias_accelerations(&mut ws);
+        w.assemble(&mut ws, &[]);
+        let potential = |w: &World| -> f64 { w.bodies.iter().zip(&w.com).map(|(b, c)| -b.mass * w.params.gravity.dot(*c)).sum() };
+        for d in 0..w.q.len() {
+            let h = 1e-6;
+            let mut up = w.clone();
+            up.q[d] += h;
+            up.kinematics();
+            let mut down = w.clone();
+            down.q[d] -= h;
+            down.kinematics();
+            let slope = (potential(&up) - potential(&down)) / (2.0 * h);
+            let force = ws.f[w.nr + d];
+            assert!((force + slope).abs() < 1e-7, "joint {d}: generalized force {force}, −dV/dq {}", -slope);
+        }
+        // The root's vertical DoF carries the whole weight.
+        let weight: f64 = w.bodies.iter().map(|b| b.mass).sum::<f64>() * 9.81;
+        assert!((ws.f[2] + weight).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_dof_numbered_before_its_ancestor_s_is_refused() {
+        let mut w = branched();
+        w.bodies[2].dof = Some(0);
+        w.bodies[1].dof = Some(1);
+        let drives = w.drives.clone();
+        let err = World::new(w.bodies, drives, RootJoint::Free, w.params, DVec3::ZERO, DQuat::IDENTITY, vec![0.0; 5]).unwrap_err();
+        assert!(err.to_string().contains("must come after"), "{err}");
     }
 
     #[test]
