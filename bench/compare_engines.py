@@ -11,6 +11,14 @@ cpggym's AX-12A model), and PyBullet's URDF loader with position-controlled moto
 passes its own). Robot links do not collide with each other in any engine, as in ours
 (`sim.self_collision = false`); they collide with the floor.
 
+With `--goals FILE` the motion is instead a recorded gait's goals (what `cpggym-server
+sim-bench` writes for its CPG gait: the corpus's goal record, as bench/corpus_mujoco.py
+reads it): the robot starts in the gait's pose with its lowest point on the floor, on its
+support (none, or the arm), and the goals pass through the AX-12A's rate limit into the
+position actuators. The commands are precomputed before the clock starts (the limit is
+open-loop), so the anchors time MuJoCo's step alone, as ours time our step alone.
+PyBullet is not run on a gait.
+
 Each anchor is timed separately, each the way its best users drive it (no per-joint
 Python loop: that is how this script once timed MuJoCo, and it halved MuJoCo's figure):
 - `mujoco_vector`: the controls precomputed, set as one vector per step, `mj_step`;
@@ -133,6 +141,40 @@ def control_table(names, steps, dt):
     return np.array([stand_angle(n) for n in names])[None, :] + wave[:, None]
 
 
+SPEED, MARGIN = 6.2, 0.005
+
+
+def gait_setup(urdf_text, dt, g):
+    """The benchmark's MuJoCo model in the gait's start pose on its support, robot-robot
+    contacts off, lowered onto the floor, and the actuator command table of every step
+    (the goals through the servo's rate limit, as bench/corpus_mujoco.py applies it)."""
+    import mujoco
+    import numpy as np
+
+    model, data = mujoco_model(urdf_text, dt, height=0.5, floor="50 50 0.1", self_contacts=False, base=g["support"])
+    start = dict(g["joints"])
+    names = [n for n, _ in g["joints"]][: g["driven"]]
+    act = [model.joint(model.actuator_trnid[i][0]).name for i in range(model.nu)]
+    for n in act:
+        data.qpos[model.jnt_qposadr[model.joint(n).id]] = start[n]
+    model.geom_friction[model.geom("floor").id][0] = g["friction"]
+    mujoco.mj_forward(model, data)
+    data.qpos[2 if g["support"] == "none" else 1] -= lowest_point(model, data)
+    mujoco.mj_forward(model, data)
+    col = np.array([names.index(n) if n in names else -1 for n in act])
+    held = np.array([start[n] for n in act])
+    goals = np.asarray(g["goals"], dtype=float)
+    table = np.empty((len(goals), model.nu))
+    command = held.copy()
+    step_limit = SPEED * dt
+    for k in range(len(goals)):
+        goal = np.where(col >= 0, goals[k][np.maximum(col, 0)], held)
+        d = goal - command
+        command = np.where(np.abs(d) > MARGIN, command + np.clip(d, -step_limit, step_limit), command)
+        table[k] = command
+    return model, data, table
+
+
 def mujoco_figure(model, torso_z, seconds, wall, dt):
     import mujoco
 
@@ -140,32 +182,49 @@ def mujoco_figure(model, torso_z, seconds, wall, dt):
             "torso_height_end": float(torso_z), "version": mujoco.__version__}
 
 
-def run_mujoco_vector(urdf_text, seconds, dt):
+def motion(urdf_text, seconds, dt, gait):
+    """The model, its data and the control table of every step: the sine, or the gait's."""
+    if gait is None:
+        model, data, names = mujoco_stand(urdf_text, dt)
+        return model, data, control_table(names, int(round(seconds / dt)), dt)
+    model, data, table = gait_setup(urdf_text, dt, gait)
+    return model, data, table[: int(round(seconds / dt))]
+
+
+def torso_height(model, qpos):
+    """The torso's height from qpos: a free joint's z, or the arm's vertical slide."""
+    import mujoco
+
+    return qpos[model.jnt_qposadr[0] + (2 if model.jnt_type[0] == mujoco.mjtJoint.mjJNT_FREE else 1)]
+
+
+def run_mujoco_vector(urdf_text, seconds, dt, gait=None):
     """One vector assignment and one `mj_step` per step: what is left of Python is a
     loop iteration and two calls."""
     import mujoco
 
-    model, data, names = mujoco_stand(urdf_text, dt)
-    steps = int(round(seconds / dt))
-    ctrl = control_table(names, steps, dt)
+    model, data, ctrl = motion(urdf_text, seconds, dt, gait)
+    steps = len(ctrl)
+    seconds = steps * dt
     t0 = time.perf_counter()
     for k in range(steps):
         data.ctrl[:] = ctrl[k]
         mujoco.mj_step(model, data)
     wall = time.perf_counter() - t0
-    return mujoco_figure(model, data.qpos[2], seconds, wall, dt)
+    return mujoco_figure(model, torso_height(model, data.qpos), seconds, wall, dt)
 
 
-def run_mujoco_rollout(urdf_text, seconds, dt):
+def run_mujoco_rollout(urdf_text, seconds, dt, gait=None):
     """The whole open-loop control sequence stepped in C by `mujoco.rollout` (MuJoCo
     3.2 and later), one rollout on one thread."""
     import mujoco
     import numpy as np
     from mujoco import rollout
 
-    model, data, names = mujoco_stand(urdf_text, dt)
-    steps = int(round(seconds / dt))
-    ctrl = control_table(names, steps, dt)[None, :, :]
+    model, data, table = motion(urdf_text, seconds, dt, gait)
+    steps = len(table)
+    seconds = steps * dt
+    ctrl = table[None, :, :]
     spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
     state0 = np.empty(mujoco.mj_stateSize(model, spec))
     mujoco.mj_getState(model, data, state0, spec)
@@ -173,8 +232,8 @@ def run_mujoco_rollout(urdf_text, seconds, dt):
     t0 = time.perf_counter()
     rollout.rollout(model, data, state0[None, :], ctrl, state=out)
     wall = time.perf_counter() - t0
-    # The full-physics state is time, then qpos: the torso's z is qpos[2].
-    return mujoco_figure(model, out[0, -1, 3], seconds, wall, dt)
+    # The full-physics state is time, then qpos.
+    return mujoco_figure(model, torso_height(model, out[0, -1, 1:1 + model.nq]), seconds, wall, dt)
 
 
 def run_pybullet_array(urdf_path, seconds, dt):
@@ -226,16 +285,28 @@ def main():
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--dt", type=float, default=1 / 200, help="physics step (s); sim-bench passes its own")
     ap.add_argument("--anchors", default=",".join(ANCHORS), help="comma-separated subset of " + ", ".join(ANCHORS))
+    ap.add_argument("--goals", help="a recorded gait's goals (JSON, as sim-bench writes them) to replay instead of the sine")
     a = ap.parse_args()
     with open(a.urdf) as f:
         text = f.read()
-    out = {"scenario": "sine-18dof-free", "dt": a.dt, "seconds": a.seconds, "engines": {}, "missing": []}
+    gait = None
+    if a.goals:
+        with open(a.goals) as f:
+            gait = json.load(f)
+        if abs(gait["dt"] - a.dt) > 1e-9:
+            ap.error(f"--goals were recorded at dt {gait['dt']}, not --dt {a.dt}")
+    scenario = "sine-18dof-free" if gait is None else f"gait-{gait['driven']}dof-{gait['support']} ({gait['name']})"
+    out = {"scenario": scenario, "dt": a.dt, "seconds": a.seconds, "engines": {}, "missing": []}
     for name in a.anchors.split(","):
         if name not in ANCHORS:
             ap.error(f"unknown anchor {name!r} (known: {', '.join(ANCHORS)})")
         fn, arg = ANCHORS[name]
+        if gait is not None and arg != "text":
+            out["missing"].append(f"{name}: not run on a gait")
+            continue
         try:
-            out["engines"][name] = fn(text if arg == "text" else a.urdf, a.seconds, a.dt)
+            args = (text if arg == "text" else a.urdf, a.seconds, a.dt)
+            out["engines"][name] = fn(*args, gait) if gait is not None else fn(*args)
         except ImportError as e:
             out["missing"].append(f"{name}: {e}")
     json.dump(out, sys.stdout, indent=1)

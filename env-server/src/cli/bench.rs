@@ -2,13 +2,16 @@
 //! engines when a Python with mujoco or pybullet is at hand.
 //!
 //! The comparison with other engines ("anchors") runs in interleaved rounds: each round
-//! times the `sine` motion in rapier and in the tree, then asks
-//! `bench/compare_engines.py` to time the same motion in each anchor, so that a slow
-//! spell of the machine hits every engine alike. Figures are medians with the range
-//! over rounds.
+//! times a motion in rapier and in the tree, then asks `bench/compare_engines.py` to time
+//! the same motion in each anchor, so that a slow spell of the machine hits every engine
+//! alike. Figures are medians with the range over rounds. There are two motions: the
+//! `sine` (the stand pose plus a small sinusoid, free-standing) and a CPG gait (an evolved
+//! free 18-DoF gait's goals, replayed open-loop: the controller's cost is left out on
+//! both sides, so the figures compare physics with physics).
 
 use anyhow::{Context, Result};
 use cpggym_env::cpg::{CpgParams, Network};
+use cpggym_env::fidelity::corpus;
 use cpggym_env::robot::{Engine, JointModel, Support};
 use cpggym_env::{Env, EnvConfig};
 use serde::Serialize;
@@ -48,10 +51,18 @@ pub struct BenchArgs {
     /// The comparison script (default: bench/compare_engines.py beside the workspace).
     #[arg(long)]
     pub compare_script: Option<PathBuf>,
-    /// Interleaved rounds of our engines and the anchors on the `sine` motion.
+    /// Interleaved rounds of our engines and the anchors on each motion.
     #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..))]
     pub rounds: u32,
+    /// The recorded best (`best.json`) whose CPG gait is the second motion the anchors
+    /// are timed on (default: the free 18-DoF gait of docs/runs/free18-three.toml, which
+    /// stands in the tree, rapier and MuJoCo). `none` skips that motion.
+    #[arg(long)]
+    pub gait: Option<PathBuf>,
 }
+
+/// The second motion's default gait, beside the workspace.
+const GAIT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../data/corpus/evolved/free18-tree-seeded-long-g0.15-s2.json");
 
 /// The engines the scenarios run in, as `--engine` takes them.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -113,7 +124,11 @@ struct Report {
     parallel: ParallelReport,
     cpg_steps_per_second: f64,
     sweep: Vec<Fidelity>,
+    /// The `sine` motion.
     anchors: Anchors,
+    /// The CPG gait's goals; absent with `--gait none`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    gait_anchors: Option<Anchors>,
 }
 
 /// Median and range of one figure over the rounds.
@@ -312,6 +327,75 @@ fn sine(dt: f32, iterations: usize, seconds: f64, engine: Engine) -> Result<Scen
     })
 }
 
+/// A recorded gait's goals for the anchors: its robot and every physics step's goals.
+struct GaitMotion {
+    /// The gait's file, for the report.
+    name: String,
+    /// Its environment (the robot, support and contact settings).
+    cfg: EnvConfig,
+    /// The goals, as the corpus records them for MuJoCo.
+    goals: corpus::Goals,
+    /// The goals as the JSON the script reads.
+    file: PathBuf,
+}
+
+impl GaitMotion {
+    /// Records the goals of the gait in `file` at step `dt` (they are the same in every
+    /// engine: the CPG has no feedback) and writes them where the script can read them.
+    fn record(file: &std::path::Path, dt: f32) -> Result<GaitMotion> {
+        let mut gait = corpus::load_best(file, &file.display().to_string()).with_context(|| format!("--gait {}", file.display()))?;
+        gait.cfg.sim.dt = dt;
+        gait.cfg.control_hz = 1.0 / dt as f64;
+        let goals = corpus::goals(&gait).with_context(|| format!("--gait {}: recording its goals", file.display()))?;
+        let path = std::env::temp_dir().join(format!("cpggym-sim-bench-goals-{}.json", std::process::id()));
+        std::fs::write(&path, serde_json::to_vec(&goals)?).with_context(|| format!("writing {}", path.display()))?;
+        Ok(GaitMotion { name: file.file_name().map_or_else(|| file.display().to_string(), |n| n.to_string_lossy().into_owned()), cfg: gait.cfg, goals, file: path })
+    }
+
+    /// The gait replayed open-loop in one of our engines for `seconds` at most, timed.
+    fn replay(&self, iterations: usize, seconds: f64, engine: Engine) -> Result<Scenario> {
+        use cpggym_env::robot::{Robot, SimRobot};
+        // The env builds the gait's robot exactly as a replay does: its model, neutral pose
+        // and driven joints.
+        let env = Env::new(self.cfg.clone()).context("building the gait's env")?;
+        let mut sim = self.cfg.sim.clone();
+        sim.engine = engine;
+        sim.solver_iterations = iterations;
+        let dt = sim.dt;
+        let mut robot = SimRobot::new(std::sync::Arc::new(env.model().clone()), sim, env.controlled(), env.neutral_pose())?;
+        let steps = self.goals.goals.len().min((seconds / dt as f64).round() as usize);
+        let t0 = Instant::now();
+        for goal in &self.goals.goals[..steps] {
+            robot.set_targets(goal)?;
+            robot.step()?;
+        }
+        let wall = t0.elapsed().as_secs_f64();
+        let sim_seconds = steps as f64 * dt as f64;
+        Ok(Scenario {
+            name: self.scenario(dt),
+            engine: format!("{engine:?}").to_lowercase(),
+            dof: self.goals.driven,
+            support: self.goals.support.into(),
+            dt,
+            iterations,
+            sim_seconds,
+            wall_seconds: wall,
+            sim_per_wall: sim_seconds / wall,
+            fell: robot.torso().position.z < self.cfg.fall_height_fraction as f32 * robot.start_height(),
+        })
+    }
+
+    fn scenario(&self, dt: f32) -> String {
+        format!("gait-{}dof-{}@{:.0}Hz ({})", self.goals.driven, self.goals.support, 1.0 / dt, self.name)
+    }
+}
+
+impl Drop for GaitMotion {
+    fn drop(&mut self) {
+        std::fs::remove_file(&self.file).ok();
+    }
+}
+
 fn machine() -> String {
     let cpu = std::fs::read_to_string("/proc/cpuinfo")
         .ok()
@@ -419,8 +503,17 @@ pub fn run(a: BenchArgs) -> Result<()> {
         }
     }
 
-    let anchors = anchors(&a, dt, it)?;
-    let report = Report { machine: machine(), scenarios, parallel, cpg_steps_per_second, sweep, anchors };
+    let sine_anchors = anchors(&a, dt, it, None)?;
+    let gait = match &a.gait {
+        Some(p) if p.as_os_str() == "none" => None,
+        Some(p) => Some(p.clone()),
+        None => Some(PathBuf::from(GAIT)),
+    };
+    let gait_anchors = match gait {
+        Some(file) => Some(anchors(&a, dt, it, Some(&GaitMotion::record(&file, dt)?))?),
+        None => None,
+    };
+    let report = Report { machine: machine(), scenarios, parallel, cpg_steps_per_second, sweep, anchors: sine_anchors, gait_anchors };
     if a.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
@@ -429,16 +522,22 @@ pub fn run(a: BenchArgs) -> Result<()> {
     Ok(())
 }
 
-/// Our engines and the anchors on the `sine` motion, round after round.
-fn anchors(a: &BenchArgs, dt: f32, iterations: usize) -> Result<Anchors> {
+/// Our engines and the anchors on the `sine` motion, or on `gait`'s goals, round after
+/// round.
+fn anchors(a: &BenchArgs, dt: f32, iterations: usize, gait: Option<&GaitMotion>) -> Result<Anchors> {
     let engines = [Engine::Rapier, Engine::Tree];
     let mut ours: Vec<(Vec<f64>, bool)> = vec![(Vec::new(), false); engines.len()];
     let mut theirs: BTreeMap<String, (Vec<f64>, serde_json::Value)> = BTreeMap::new();
     let mut notes: Vec<String> = Vec::new();
-    let mut script = Script::find(a, dt);
+    let mut script = Script::find(a, dt, gait.map(|g| g.file.clone()));
+    let mut seconds = a.seconds;
     for _ in 0..a.rounds {
         for (e, (figures, fell)) in engines.iter().zip(ours.iter_mut()) {
-            let s = sine(dt, iterations, a.seconds, *e)?;
+            let s = match gait {
+                None => sine(dt, iterations, a.seconds, *e)?,
+                Some(g) => g.replay(iterations, a.seconds, *e)?,
+            };
+            seconds = s.sim_seconds;
             figures.push(s.sim_per_wall);
             *fell |= s.fell;
         }
@@ -487,10 +586,10 @@ fn anchors(a: &BenchArgs, dt: f32, iterations: usize) -> Result<Anchors> {
         .collect();
     let anchors = theirs.into_iter().map(|(name, (figures, last))| (name, AnchorFigure { sim_per_wall: Spread::of(figures), last })).collect();
     Ok(Anchors {
-        scenario: format!("sine-18dof-free@{:.0}Hz", 1.0 / dt),
+        scenario: gait.map_or_else(|| format!("sine-18dof-free@{:.0}Hz", 1.0 / dt), |g| g.scenario(dt)),
         dt,
         iterations,
-        seconds: a.seconds,
+        seconds,
         rounds: a.rounds,
         ours,
         anchors,
@@ -519,11 +618,13 @@ struct Script {
     urdf: PathBuf,
     seconds: f64,
     dt: f32,
+    /// The goals to replay instead of the sine.
+    goals: Option<PathBuf>,
 }
 
 impl Script {
     /// The interpreter and script, or why there is none to run.
-    fn find(a: &BenchArgs, dt: f32) -> Result<Script, String> {
+    fn find(a: &BenchArgs, dt: f32, goals: Option<PathBuf>) -> Result<Script, String> {
         let python = a.python.clone().or_else(|| std::env::var("CPGGYM_PYTHON").ok()).unwrap_or_else(|| "python3".into());
         if python == "none" {
             return Err("anchors skipped: --python none".into());
@@ -533,7 +634,7 @@ impl Script {
             return Err(format!("anchors skipped: {} not found", script.display()));
         }
         let urdf = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../models/bioloid_typea.urdf"));
-        Ok(Script { python, script, urdf, seconds: a.seconds, dt })
+        Ok(Script { python, script, urdf, seconds: a.seconds, dt, goals })
     }
 
     /// One round of every anchor the script can run.
@@ -546,6 +647,7 @@ impl Script {
             .arg(self.seconds.to_string())
             .arg("--dt")
             .arg(self.dt.to_string())
+            .args(self.goals.iter().flat_map(|g| [std::ffi::OsStr::new("--goals"), g.as_os_str()]))
             .output()
             .map_err(|e| format!("anchors skipped: could not run {}: {e}", self.python))?;
         if !out.status.success() {
@@ -577,8 +679,13 @@ fn print_table(r: &Report) {
             );
         }
     }
-    let an = &r.anchors;
-    println!("{} ({} s, {} iteration(s) in ours), {} interleaved rounds: sim-s/wall-s median [min-max]", an.scenario, an.seconds, an.iterations, an.rounds);
+    for an in std::iter::once(&r.anchors).chain(&r.gait_anchors) {
+        print_anchors(an);
+    }
+}
+
+fn print_anchors(an: &Anchors) {
+    println!("{} ({:.2} s, {} iteration(s) in ours), {} interleaved rounds: sim-s/wall-s median [min-max]", an.scenario, an.seconds, an.iterations, an.rounds);
     for o in &an.ours {
         let s = &o.sim_per_wall;
         print!("{:<16} {:>8.1} [{:.1}-{:.1}]", o.engine, s.median, s.min, s.max);

@@ -88,6 +88,21 @@ fn replay_config(mut cfg: EnvConfig, genome: &[f64]) -> EnvConfig {
     cfg
 }
 
+/// Reads one recorded best (a `best.json` of `cpggym-ga`) as a gait called `name`.
+pub fn load_best(file: &Path, name: &str) -> Result<Gait, FidelityError> {
+    let text = std::fs::read_to_string(file)
+        .map_err(|e| corpus_error(format!("reading {}: {e}", file.display())))?;
+    let best: Best = serde_json::from_str(&text)
+        .map_err(|e| corpus_error(format!("{}: not a best.json: {e}", file.display())))?;
+    let cfg = EnvConfig::from_toml(&best.env_config)
+        .map_err(|e| corpus_error(format!("{}: env config: {e}", file.display())))?;
+    Ok(Gait {
+        name: name.to_string(),
+        cfg: replay_config(cfg, &best.genome),
+        genome: best.genome,
+    })
+}
+
 /// Reads the manifest at `path` and every gait it names.
 pub fn load(path: &Path) -> Result<Vec<Gait>, FidelityError> {
     let text = std::fs::read_to_string(path)
@@ -97,18 +112,7 @@ pub fn load(path: &Path) -> Result<Vec<Gait>, FidelityError> {
     let dir = path.parent().unwrap_or(Path::new("."));
     let mut gaits = Vec::new();
     for rel in &manifest.bests {
-        let file = dir.join(rel);
-        let text = std::fs::read_to_string(&file)
-            .map_err(|e| corpus_error(format!("reading {}: {e}", file.display())))?;
-        let best: Best = serde_json::from_str(&text)
-            .map_err(|e| corpus_error(format!("{}: not a best.json: {e}", file.display())))?;
-        let cfg = EnvConfig::from_toml(&best.env_config)
-            .map_err(|e| corpus_error(format!("{}: env config: {e}", file.display())))?;
-        gaits.push(Gait {
-            name: rel.display().to_string(),
-            cfg: replay_config(cfg, &best.genome),
-            genome: best.genome,
-        });
+        gaits.push(load_best(&dir.join(rel), &rel.display().to_string())?);
     }
     for set in &manifest.random {
         let base = EnvConfig::preset(&set.preset)

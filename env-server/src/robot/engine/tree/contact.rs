@@ -2,38 +2,43 @@
 //! near the ground and the joints near a limit, and solved by projected Gauss–Seidel
 //! with friction in a circular cone.
 //!
+//! A contact point's three rows (normal z, friction x and y) are kept together: they
+//! share the body's columns, J's three rows per column are the point's velocity per unit
+//! rate, and one solve down the path gives all three.
+//!
 //! The solver works in the mass matrix factor's coordinates. With M̃ = Lᵀ D L, a row's
 //! velocity under impulses λ is J ν* + ŷᵀ W with y = L⁻ᵀ Jᵀ, ŷ = D⁻¹ y and W = Σ y λ; y is
 //! zero off the DoF path of the row's body, so a row costs two short loops over that path
 //! (at most 12 entries on the Bioloid) instead of a dense M̃⁻¹ Jᵀ over every DoF, and the
 //! velocities are recovered once at the end, ν = ν* + L⁻¹ D⁻¹ W.
 
-use super::workspace::{Row, RowKind, Workspace};
+use super::workspace::{Contact, Limit, Workspace};
 use super::world::World;
 use crate::robot::engine::contact::TreeContact;
 use rapier3d::glamx::DVec3;
 
-/// The next free row of `rows`, reusing a kept one (the workspace holds as many as a
-/// step can need, so the push is only a safeguard).
-fn next_row<'a>(rows: &'a mut Vec<Row>, num_rows: &mut usize, body: usize, target: f64, kind: RowKind) -> &'a mut Row {
-    if *num_rows == rows.len() {
-        rows.push(Row::with_capacity(0));
+/// Runs of consecutive items on the same body, as (first, past the last).
+fn runs_of(bodies: impl Iterator<Item = usize>, runs: &mut Vec<(usize, usize)>) {
+    runs.clear();
+    let mut last = None;
+    for (k, b) in bodies.enumerate() {
+        match (last, runs.last_mut()) {
+            (Some(l), Some(run)) if l == b => run.1 = k + 1,
+            _ => runs.push((k, k + 1)),
+        }
+        last = Some(b);
     }
-    let r = &mut rows[*num_rows];
-    *num_rows += 1;
-    r.reset(body, target, kind);
-    r
 }
 
 impl World {
-    /// Contact rows for points near the ground and limit rows for joints that would reach
-    /// a limit within the step, at the free velocities `ws.nu`.
+    /// Contacts for points near the ground and limit rows for joints that would reach a
+    /// limit within the step, at the free velocities `ws.nu`.
     #[inline(never)]
     pub(super) fn build_rows(&self, ws: &mut Workspace) {
         let dt = self.params.dt;
         let (v, w, nu_free) = (&ws.v, &ws.w, &ws.nu);
-        let (rows, num_rows) = (&mut ws.rows, &mut ws.num_rows);
-        *num_rows = 0;
+        let contacts = &mut ws.contacts;
+        contacts.clear();
         for i in 0..self.bodies.len() {
             // Most bodies are far from the ground: skip one whose every point is, judged by
             // a sphere round its origin holding them all, moving at most as fast as the
@@ -55,24 +60,18 @@ impl World {
                     continue;
                 }
                 // The contact point is the sphere's lowest point; DoF c moves it at
-                // v_c + ω_c × u, so J_c = dir·v_c + ω_c·(u × dir).
+                // v_c + ω_c × u: J's three rows (x, y, z) per column.
                 let u = p - DVec3::Z * pt.radius - self.root_pos;
-                let normal = *num_rows;
-                for (dir, kind) in [
-                    (DVec3::Z, RowKind::Unilateral { body: i }),
-                    (DVec3::X, RowKind::FrictionX { normal, mu: pt.friction }),
-                    (DVec3::Y, RowKind::FrictionY),
-                ] {
-                    let target = if dir == DVec3::Z { normal_target(&self.params.contact, gap, vp.z, dt, self.params.restitution, self.params.contact_stiffness_scale) } else { 0.0 };
-                    let arm = u.cross(dir);
-                    let row = next_row(rows, num_rows, i, target, kind);
-                    row.y.extend(self.cols[i].iter().map(|&c| {
-                        let (om, vc) = self.motion[c];
-                        dir.dot(vc) + om.dot(arm)
-                    }));
-                }
+                let target = normal_target(&self.params.contact, gap, vp.z, dt, self.params.restitution, self.params.contact_stiffness_scale);
+                let c = contacts.next(i, target, pt.friction);
+                c.y.extend(self.cols[i].iter().map(|&k| {
+                    let (om, vk) = self.motion[k];
+                    vk + om.cross(u)
+                }));
             }
         }
+        let limits = &mut ws.limits;
+        limits.clear();
         for (d, dr) in self.drives.iter().enumerate() {
             let k = self.nr + d;
             let body = self.dof_body[d];
@@ -84,79 +83,135 @@ impl World {
                 }
                 let target = normal_target(&self.params.contact, gap, sign * qd, dt, 0.0, 1.0);
                 // The body's columns end with its own DoF, k.
-                let row = next_row(rows, num_rows, body, target, RowKind::Unilateral { body: usize::MAX });
+                let row = limits.next(body, target);
                 let m = self.cols[body].len();
                 row.y.resize(m, 0.0);
                 row.y[m - 1] = sign;
             }
         }
-        for r in &mut rows[..*num_rows] {
+        let mass = &ws.mass;
+        let inv = |d: f64| if d > 1e-12 { 1.0 / d } else { 0.0 };
+        for c in contacts.iter_mut() {
+            let cols = &self.cols[c.body];
+            c.free = c.y.iter().zip(cols).fold(DVec3::ZERO, |s, (&j, &k)| s + j * nu_free[k]);
+            mass.solve_lt_on_path(cols, &mut c.y);
+            c.y_hat.extend(c.y.iter().zip(cols).map(|(&y, &k)| y * mass.inv_d(k)));
+            let d = c.y.iter().zip(&c.y_hat).fold(DVec3::ZERO, |s, (&a, &b)| s + a * b);
+            c.inv_diag = DVec3::new(inv(d.x), inv(d.y), inv(d.z));
+        }
+        for r in limits.iter_mut() {
             let cols = &self.cols[r.body];
-            r.free = r.y.iter().zip(cols).map(|(&j, &c)| j * nu_free[c]).sum();
-            ws.mass.solve_lt_on_path(cols, &mut r.y);
-            r.y_hat.extend(r.y.iter().zip(cols).map(|(&y, &c)| y * ws.mass.inv_d(c)));
-            let d: f64 = r.y.iter().zip(&r.y_hat).map(|(a, b)| a * b).sum();
-            r.inv_diag = if d > 1e-12 { 1.0 / d } else { 0.0 };
+            r.free = r.y.iter().zip(cols).map(|(&j, &k)| j * nu_free[k]).sum();
+            mass.solve_lt_on_path(cols, &mut r.y);
+            r.y_hat.extend(r.y.iter().zip(cols).map(|(&y, &k)| y * mass.inv_d(k)));
+            r.inv_diag = inv(r.y.iter().zip(&r.y_hat).map(|(a, b)| a * b).sum());
         }
     }
 
-    /// Projected Gauss–Seidel over this step's rows, then `ws.nu` updated by their
-    /// impulses.
+    /// Projected Gauss–Seidel over this step's contacts and limits, then `ws.nu` updated
+    /// by their impulses.
+    ///
+    /// Contacts come in runs on one body, and a run touches only that body's columns:
+    /// each sweep gathers them into a short contiguous buffer, solves the run there and
+    /// scatters them back.
     #[inline(never)]
     pub(super) fn solve_rows(&self, ws: &mut Workspace) {
-        let rows = &mut ws.rows[..ws.num_rows];
         let acc = &mut ws.impulse_lt[..];
         acc.iter_mut().for_each(|x| *x = 0.0);
-        if rows.is_empty() {
+        let (contacts, limits) = (ws.contacts.as_mut_slice(), ws.limits.as_mut_slice());
+        if contacts.is_empty() && limits.is_empty() {
             return;
         }
-        let cols = &self.cols;
-        let vel = |r: &Row, acc: &[f64]| r.free + r.y_hat.iter().zip(&cols[r.body]).map(|(&h, &c)| h * acc[c]).sum::<f64>();
-        let push = |r: &Row, delta: f64, acc: &mut [f64]| {
-            if delta != 0.0 {
-                for (&y, &c) in r.y.iter().zip(&cols[r.body]) {
-                    acc[c] += delta * y;
+        let (contact_runs, limit_runs) = (&mut ws.runs, &mut ws.limit_runs);
+        runs_of(contacts.iter().map(|c| c.body), contact_runs);
+        runs_of(limits.iter().map(|r| r.body), limit_runs);
+        let local = &mut ws.local;
+        for _ in 0..self.params.contact.sweeps {
+            for &(start, end) in contact_runs.iter() {
+                let cols = &self.cols[contacts[start].body];
+                local.clear();
+                local.extend(cols.iter().map(|&c| acc[c]));
+                for c in &mut contacts[start..end] {
+                    solve_contact(c, local);
+                }
+                for (&c, &x) in cols.iter().zip(local.iter()) {
+                    acc[c] = x;
                 }
             }
-        };
-        for _ in 0..self.params.contact.sweeps {
-            let mut k = 0;
-            while k < rows.len() {
-                match rows[k].kind {
-                    RowKind::Unilateral { .. } => {
-                        let r = &mut rows[k];
-                        let new = (r.impulse + (r.target - vel(r, acc)) * r.inv_diag).max(0.0);
-                        let delta = new - r.impulse;
-                        r.impulse = new;
-                        push(r, delta, acc);
-                        k += 1;
-                    }
-                    RowKind::FrictionX { normal, mu } => {
-                        let limit = mu * rows[normal].impulse;
-                        let (rx, ry) = rows.split_at_mut(k + 1);
-                        let (rx, ry) = (&mut rx[k], &mut ry[0]);
-                        let (vx, vy) = (vel(rx, acc), vel(ry, acc));
-                        let mut ix = rx.impulse - vx * rx.inv_diag;
-                        let mut iy = ry.impulse - vy * ry.inv_diag;
-                        let norm = (ix * ix + iy * iy).sqrt();
-                        if norm > limit {
-                            let s = if norm > 0.0 { limit / norm } else { 0.0 };
-                            ix *= s;
-                            iy *= s;
-                        }
-                        push(rx, ix - rx.impulse, acc);
-                        push(ry, iy - ry.impulse, acc);
-                        rx.impulse = ix;
-                        ry.impulse = iy;
-                        k += 2;
-                    }
-                    RowKind::FrictionY => k += 1,
+            for &(start, end) in limit_runs.iter() {
+                let cols = &self.cols[limits[start].body];
+                local.clear();
+                local.extend(cols.iter().map(|&c| acc[c]));
+                for r in &mut limits[start..end] {
+                    solve_limit(r, local);
+                }
+                for (&c, &x) in cols.iter().zip(local.iter()) {
+                    acc[c] = x;
                 }
             }
         }
         ws.mass.solve_dl(acc);
         for (v, dv) in ws.nu.iter_mut().zip(acc.iter()) {
             *v += dv;
+        }
+    }
+}
+
+/// One Gauss–Seidel update of a contact: its normal, then its friction in the cone the
+/// new normal impulse allows. `acc` is L⁻ᵀJᵀλ on the contact body's columns.
+///
+/// The sums over columns are split over alternating columns into two partial sums each:
+/// the sweeps are bound by the latency of one long chain of additions, and two chains
+/// halve it. The order is fixed, so the result is still the same bits every run.
+fn solve_contact(c: &mut Contact, acc: &mut [f64]) {
+    let mut s = [0.0; 2];
+    for (k, (h, &a)) in c.y_hat.iter().zip(acc.iter()).enumerate() {
+        s[k & 1] += h.z * a;
+    }
+    let vn = c.free.z + (s[0] + s[1]);
+    let normal = (c.impulse.z + (c.target - vn) * c.inv_diag.z).max(0.0);
+    let dn = normal - c.impulse.z;
+    c.impulse.z = normal;
+    // The normal's push and the friction rows' velocities in one pass: each column is
+    // pushed before it is read, as two passes would.
+    let (mut sx, mut sy) = ([0.0; 2], [0.0; 2]);
+    for (k, ((a, y), h)) in acc.iter_mut().zip(&c.y).zip(&c.y_hat).enumerate() {
+        if dn != 0.0 {
+            *a += dn * y.z;
+        }
+        sx[k & 1] += h.x * *a;
+        sy[k & 1] += h.y * *a;
+    }
+    let (sx, sy) = (sx[0] + sx[1], sy[0] + sy[1]);
+    let limit = c.mu * normal;
+    let mut ix = c.impulse.x - (c.free.x + sx) * c.inv_diag.x;
+    let mut iy = c.impulse.y - (c.free.y + sy) * c.inv_diag.y;
+    let norm = (ix * ix + iy * iy).sqrt();
+    if norm > limit {
+        let s = if norm > 0.0 { limit / norm } else { 0.0 };
+        ix *= s;
+        iy *= s;
+    }
+    let (dx, dy) = (ix - c.impulse.x, iy - c.impulse.y);
+    c.impulse.x = ix;
+    c.impulse.y = iy;
+    if dx != 0.0 || dy != 0.0 {
+        for (a, y) in acc.iter_mut().zip(&c.y) {
+            *a += dx * y.x;
+            *a += dy * y.y;
+        }
+    }
+}
+
+/// One Gauss–Seidel update of a joint limit.
+fn solve_limit(r: &mut Limit, acc: &mut [f64]) {
+    let vel = r.free + r.y_hat.iter().zip(acc.iter()).fold(0.0, |s, (&h, &a)| s + h * a);
+    let new = (r.impulse + (r.target - vel) * r.inv_diag).max(0.0);
+    let delta = new - r.impulse;
+    r.impulse = new;
+    if delta != 0.0 {
+        for (a, &y) in acc.iter_mut().zip(&r.y) {
+            *a += delta * y;
         }
     }
 }

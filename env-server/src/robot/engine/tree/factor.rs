@@ -83,18 +83,21 @@ impl TreeMatrix {
             if d.is_nan() || d <= 0.0 {
                 return false;
             }
-            let s = self.start[k];
-            for p in (0..self.start[k + 1] - s).rev() {
+            let (s, e) = (self.start[k], self.start[k + 1]);
+            // Rows are stored in DoF order, so every ancestor's row lies before row k's.
+            let (before, row_k) = self.lower.split_at_mut(s);
+            let row_k = &mut row_k[..e - s];
+            for p in (0..e - s).rev() {
                 let i = self.anc[s + p];
-                let mik = self.lower[s + p];
+                let mik = row_k[p];
                 let a = mik / d;
                 self.diag[i] -= a * mik;
                 // Row i's path is row k's first p ancestors.
                 let si = self.start[i];
-                for q in 0..p {
-                    self.lower[si + q] -= a * self.lower[s + q];
+                for (x, &y) in before[si..si + p].iter_mut().zip(&row_k[..p]) {
+                    *x -= a * y;
                 }
-                self.lower[s + p] = a;
+                row_k[p] = a;
             }
             self.inv_d[k] = 1.0 / d;
         }
@@ -134,15 +137,17 @@ impl TreeMatrix {
 
     /// Solves Lᵀ y = b for a b that is zero off `cols`, a DoF's path followed by that DoF
     /// (as a body's columns are): y is zero there too, so only `cols` are touched. `b` is
-    /// indexed like `cols` and becomes y.
-    pub(super) fn solve_lt_on_path(&self, cols: &[usize], b: &mut [f64]) {
+    /// indexed like `cols` and becomes y; its entries may be vectors, one right-hand side
+    /// per component (a contact point's three rows in one pass).
+    pub(super) fn solve_lt_on_path<T>(&self, cols: &[usize], b: &mut [T])
+    where
+        T: Copy + std::ops::Mul<f64, Output = T> + std::ops::SubAssign,
+    {
         for p in (0..cols.len()).rev() {
             let bp = b[p];
-            if bp != 0.0 {
-                let s = self.start[cols[p]];
-                for (bq, &l) in b[..p].iter_mut().zip(&self.lower[s..s + p]) {
-                    *bq -= l * bp;
-                }
+            let s = self.start[cols[p]];
+            for (bq, &l) in b[..p].iter_mut().zip(&self.lower[s..s + p]) {
+                *bq -= bp * l;
             }
         }
     }

@@ -40,18 +40,24 @@ pub(super) struct Workspace {
     pub nu: Vec<f64>,
     /// L⁻ᵀ Jᵀ λ over this step's rows: the contact impulses in the factor's coordinates.
     pub impulse_lt: Vec<f64>,
-    /// Contact and limit rows; the first `num_rows` are this step's, the rest kept for
-    /// their buffers.
-    pub rows: Vec<Row>,
-    /// Rows in use.
-    pub num_rows: usize,
+    /// This step's contacts, one per point near the ground.
+    pub contacts: Pool<Contact>,
+    /// This step's joint-limit rows.
+    pub limits: Pool<Limit>,
+    /// Runs of contacts on one body, as (first, past the last).
+    pub runs: Vec<(usize, usize)>,
+    /// Runs of limits on one body.
+    pub limit_runs: Vec<(usize, usize)>,
+    /// One run's columns of `impulse_lt`, gathered.
+    pub local: Vec<f64>,
 }
 
 impl Workspace {
     /// Buffers for a tree of `bodies` bodies and the mass matrix `mass` of its DoF whose
-    /// steps need at most `max_rows` rows (three per contact point, two per joint), each
-    /// touching at most every DoF: every row is there from the start, so no step allocates.
-    pub(super) fn new(bodies: usize, mass: TreeMatrix, max_rows: usize) -> Self {
+    /// steps need at most `max_contacts` contacts (one per point) and `max_limits` limit
+    /// rows (two per joint), each touching at most every DoF: all are there from the
+    /// start, so no step allocates.
+    pub(super) fn new(bodies: usize, mass: TreeMatrix, max_contacts: usize, max_limits: usize) -> Self {
         let dofs = mass.len();
         Self {
             w: vec![DVec3::ZERO; bodies],
@@ -63,69 +69,143 @@ impl Workspace {
             f: vec![0.0; dofs],
             nu: vec![0.0; dofs],
             impulse_lt: vec![0.0; dofs],
-            rows: (0..max_rows).map(|_| Row::with_capacity(dofs)).collect(),
-            num_rows: 0,
+            contacts: Pool::new(max_contacts, || Contact::with_capacity(dofs)),
+            limits: Pool::new(max_limits, || Limit::with_capacity(dofs)),
+            runs: Vec::with_capacity(max_contacts),
+            limit_runs: Vec::with_capacity(max_limits),
+            local: Vec::with_capacity(dofs),
         }
     }
 }
 
-/// A unilateral constraint row: `J·ν ≥ target`, impulse `λ ≥ 0`, or a friction row tied
-/// to the normal before it. J touches only the columns of one body (its DoF path).
+/// Items kept between steps for their buffers; the first `len` are this step's.
 #[derive(Debug, Clone)]
-pub(super) struct Row {
-    /// The body whose columns (`World::cols`) J has.
+pub(super) struct Pool<T> {
+    items: Vec<T>,
+    len: usize,
+}
+
+// By hand: the derive would ask `T: Default`, and an empty pool needs no item.
+impl<T> Default for Pool<T> {
+    fn default() -> Self {
+        Pool { items: Vec::new(), len: 0 }
+    }
+}
+
+impl<T> Pool<T> {
+    /// `n` items made by `make`.
+    fn new(n: usize, make: impl Fn() -> T) -> Self {
+        Pool { items: (0..n).map(|_| make()).collect(), len: 0 }
+    }
+
+    /// Forgets this step's items, keeping their buffers.
+    pub(super) fn clear(&mut self) {
+        self.len = 0;
+    }
+
+    /// This step's items.
+    pub(super) fn as_slice(&self) -> &[T] {
+        &self.items[..self.len]
+    }
+
+    /// This step's items, mutable.
+    pub(super) fn as_mut_slice(&mut self) -> &mut [T] {
+        &mut self.items[..self.len]
+    }
+
+    /// This step's items, mutable, one by one.
+    pub(super) fn iter_mut(&mut self) -> std::slice::IterMut<'_, T> {
+        self.as_mut_slice().iter_mut()
+    }
+
+    /// The next kept item, or a new one made by `make` (the pool holds as many as a
+    /// step can need, so making one is only a safeguard).
+    fn slot(&mut self, make: impl FnOnce() -> T) -> &mut T {
+        if self.len == self.items.len() {
+            self.items.push(make());
+        }
+        self.len += 1;
+        &mut self.items[self.len - 1]
+    }
+}
+
+/// A contact point: a unilateral normal row (z) and two friction rows (x, y) in a
+/// circular cone, all on one body's columns (`World::cols`, its DoF path).
+#[derive(Debug, Clone)]
+pub(super) struct Contact {
+    /// The body whose point it is.
     pub(super) body: usize,
-    /// J on those columns, then y = L⁻ᵀ Jᵀ there (zero elsewhere).
+    /// J's three rows per column (the point's velocity per unit rate), then
+    /// y = L⁻ᵀ Jᵀ there (zero elsewhere).
+    pub(super) y: Vec<DVec3>,
+    /// D⁻¹ y: J M̃⁻¹ = (L⁻¹ D⁻¹ y)ᵀ, so a row's velocity change is ŷ · (L⁻ᵀ Jᵀ λ).
+    pub(super) y_hat: Vec<DVec3>,
+    /// J ν at the free velocities.
+    pub(super) free: DVec3,
+    /// 1 / (J M̃⁻¹ Jᵀ) of each row, = 1 / (y · ŷ).
+    pub(super) inv_diag: DVec3,
+    /// The least normal velocity.
+    pub(super) target: f64,
+    /// Friction coefficient.
+    pub(super) mu: f64,
+    /// The impulse the solver has applied (N·s), friction x and y, normal z.
+    pub(super) impulse: DVec3,
+}
+
+impl Contact {
+    fn with_capacity(dofs: usize) -> Self {
+        Contact { body: 0, y: Vec::with_capacity(dofs), y_hat: Vec::with_capacity(dofs), free: DVec3::ZERO, inv_diag: DVec3::ZERO, target: 0.0, mu: 0.0, impulse: DVec3::ZERO }
+    }
+}
+
+impl Pool<Contact> {
+    /// A new contact on `body`, its buffers empty.
+    pub(super) fn next(&mut self, body: usize, target: f64, mu: f64) -> &mut Contact {
+        let c = self.slot(|| Contact::with_capacity(0));
+        c.body = body;
+        c.y.clear();
+        c.y_hat.clear();
+        c.target = target;
+        c.mu = mu;
+        c.impulse = DVec3::ZERO;
+        c
+    }
+}
+
+/// A joint-limit row: `J·ν ≥ target`, impulse `λ ≥ 0`, on the joint body's columns.
+#[derive(Debug, Clone)]
+pub(super) struct Limit {
+    /// The body whose joint it is.
+    pub(super) body: usize,
+    /// J on those columns, then y = L⁻ᵀ Jᵀ.
     pub(super) y: Vec<f64>,
-    /// D⁻¹ y: J M̃⁻¹ = (L⁻¹ D⁻¹ y)ᵀ, so the row's velocity change is ŷ · (L⁻ᵀ Jᵀ λ).
+    /// D⁻¹ y.
     pub(super) y_hat: Vec<f64>,
     /// J ν at the free velocities.
     pub(super) free: f64,
-    /// 1 / (J M̃⁻¹ Jᵀ) = 1 / (y · ŷ).
+    /// 1 / (y · ŷ).
     pub(super) inv_diag: f64,
     /// The least velocity along the row.
     pub(super) target: f64,
-    /// The impulse the solver has applied along it (N·s, or N·m·s for a limit).
+    /// The impulse the solver has applied (N·m·s).
     pub(super) impulse: f64,
-    pub(super) kind: RowKind,
 }
 
-/// What a row constrains.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub(super) enum RowKind {
-    /// A normal or a joint limit; `body` is the body whose point it is (for contact
-    /// reports), `usize::MAX` for a limit.
-    Unilateral { body: usize },
-    /// The first of two friction rows after the normal at `normal`.
-    FrictionX { normal: usize, mu: f64 },
-    /// The second.
-    FrictionY,
+impl Limit {
+    fn with_capacity(dofs: usize) -> Self {
+        Limit { body: 0, y: Vec::with_capacity(dofs), y_hat: Vec::with_capacity(dofs), free: 0.0, inv_diag: 0.0, target: 0.0, impulse: 0.0 }
+    }
 }
 
-impl Row {
-    /// An empty row with room for `dofs` columns.
-    pub(super) fn with_capacity(dofs: usize) -> Self {
-        Row { body: 0, y: Vec::with_capacity(dofs), y_hat: Vec::with_capacity(dofs), free: 0.0, inv_diag: 0.0, target: 0.0, impulse: 0.0, kind: RowKind::FrictionY }
-    }
-
-    /// The body whose ground contact this row's normal is; `None` for limits and friction.
-    pub(super) fn contact_body(&self) -> Option<usize> {
-        match self.kind {
-            RowKind::Unilateral { body } if body != usize::MAX => Some(body),
-            _ => None,
-        }
-    }
-
-    /// Makes this row's buffers hold a new row on `body`'s columns, keeping their
-    /// allocations.
-    pub(super) fn reset(&mut self, body: usize, target: f64, kind: RowKind) {
-        self.body = body;
-        self.y.clear();
-        self.y_hat.clear();
-        self.free = 0.0;
-        self.inv_diag = 0.0;
-        self.target = target;
-        self.impulse = 0.0;
-        self.kind = kind;
+impl Pool<Limit> {
+    /// A new limit row on `body`, its buffers empty.
+    pub(super) fn next(&mut self, body: usize, target: f64) -> &mut Limit {
+        let r = self.slot(|| Limit::with_capacity(0));
+        r.body = body;
+        r.y.clear();
+        r.y_hat.clear();
+        r.target = target;
+        r.impulse = 0.0;
+        r
     }
 }

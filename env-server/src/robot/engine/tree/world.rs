@@ -224,7 +224,7 @@ impl World {
         // The root's motion axes do not change: linear ones move the root origin, angular
         // ones turn about it.
         let motion: Vec<(DVec3, DVec3)> = root_lin.iter().map(|&a| (DVec3::ZERO, a)).chain(root_ang.iter().map(|&a| (a, DVec3::ZERO))).chain(std::iter::repeat_n((DVec3::ZERO, DVec3::ZERO), drives.len())).collect();
-        let max_rows = 3 * bodies.iter().map(|b| b.points.len()).sum::<usize>() + 2 * drives.len();
+        let (max_contacts, max_limits) = (bodies.iter().map(|b| b.points.len()).sum::<usize>(), 2 * drives.len());
         let mut w = Self {
             dof_body,
             dof_owner,
@@ -245,7 +245,7 @@ impl World {
             com: vec![DVec3::ZERO; nb],
             anchor: vec![DVec3::ZERO; nb],
             axis: vec![DVec3::ZERO; nb],
-            ws: Workspace::new(nb, mass, max_rows),
+            ws: Workspace::new(nb, mass, max_contacts, max_limits),
             reach: bodies.iter().map(|b| b.points.iter().map(|p| p.local.length() + p.radius).fold(f64::NEG_INFINITY, f64::max)).collect(),
             contact_impulse: vec![0.0; nb],
             // Room for the pushes of a step, so that the first one does not allocate.
@@ -320,10 +320,8 @@ impl World {
             self.build_rows(&mut ws);
             self.solve_rows(&mut ws);
             self.contact_impulse.iter_mut().for_each(|x| *x = 0.0);
-            for r in &ws.rows[..ws.num_rows] {
-                if let Some(body) = r.contact_body() {
-                    self.contact_impulse[body] += r.impulse;
-                }
+            for c in ws.contacts.as_slice() {
+                self.contact_impulse[c.body] += c.impulse.z;
             }
             std::mem::swap(&mut self.nu, &mut ws.nu);
             self.integrate_positions();
