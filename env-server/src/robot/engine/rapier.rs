@@ -36,6 +36,8 @@ const RODS: Group = Group::GROUP_3;
 struct Actuator {
     joint: usize,
     handle: JointRef,
+    /// The joint's free rotation, in its own frames ([`joint_frame`]).
+    axis: JointAxis,
 }
 
 /// A joint in either formulation.
@@ -155,8 +157,46 @@ pub fn solid_box(half: [f32; 3], cfg: &SimConfig, filter: Group) -> ColliderBuil
         .collision_groups(InteractionGroups::new(ROBOT, filter, InteractionTestMode::And))
 }
 
-fn align_x_to(axis: Vector) -> Rotation {
-    Rotation::from_rotation_arc(Vector::X, axis)
+/// The free rotation of a revolute joint about `axis` (unit, in the joint's parent frame)
+/// and the rotation of the joint's frames that carries that DoF's local axis onto `axis`.
+///
+/// An axis along a coordinate axis keeps that coordinate's DoF, with an identity frame or
+/// a half turn (a quaternion of zeros and a one), so the joint's rotations are exact in
+/// f32. Turning x onto y instead (a quarter turn, components √½) left the pitch joints'
+/// rotations with roll and yaw parts of about 1e-8, and that broke rapier's friction on
+/// the support arm (issue 13): the arm and the 8-DoF robot's pitch joints leave the
+/// multibody no lateral, roll or yaw mobility, so a contact's lateral friction row has an
+/// effective mass that should be exactly zero (rapier then skips the row). At ~1e-15
+/// instead its inverse, ~1e15, asked for a huge lateral impulse, and rapier caps the two
+/// friction impulses of a contact point together at μ·λn: the lateral one took the whole
+/// budget and the feet slid forward and back almost freely.
+fn joint_frame(axis: Vector) -> (JointAxis, Rotation) {
+    // A half turn about z flips x and y; one about x flips z (and y).
+    let about_z = Rotation::from_xyzw(0.0, 0.0, 1.0, 0.0);
+    let about_x = Rotation::from_xyzw(1.0, 0.0, 0.0, 0.0);
+    for (free, unit, flip) in [(JointAxis::AngX, Vector::X, about_z), (JointAxis::AngY, Vector::Y, about_z), (JointAxis::AngZ, Vector::Z, about_x)] {
+        if axis == unit {
+            return (free, Rotation::IDENTITY);
+        }
+        if axis == -unit {
+            return (free, flip);
+        }
+    }
+    (JointAxis::AngX, Rotation::from_rotation_arc(Vector::X, axis))
+}
+
+/// Index of a free rotation in a joint's 6 coordinates (3 linear, then 3 angular).
+fn coord_index(axis: JointAxis) -> usize {
+    axis as usize
+}
+
+/// Unit vector of a free rotation's axis in the joint's own frame.
+fn axis_unit(axis: JointAxis) -> Vector {
+    match axis {
+        JointAxis::AngY => Vector::Y,
+        JointAxis::AngZ => Vector::Z,
+        _ => Vector::X,
+    }
 }
 
 impl RapierEngine {
@@ -235,6 +275,7 @@ impl RapierEngine {
         let mut actuators = Vec::new();
         let mut holders = Vec::new();
         let mut handles = vec![None; model.joints.len()];
+        let mut axes = vec![JointAxis::AngX; model.joints.len()];
         // Insert parent before child: the model guarantees a tree; iterate until all placed.
         let mut placed = vec![false; model.links.len()];
         placed[0] = true;
@@ -247,18 +288,19 @@ impl RapierEngine {
                 if owner[j.child] != j.child {
                     continue;
                 }
-                let align = align_x_to(j.axis);
+                let (free, align) = joint_frame(j.axis);
+                axes[k] = free;
                 // Impulse joints have no multibody damping: the back-EMF goes in the motor.
                 let motor_damping = if cfg.joints == JointModel::Impulse { servo.damping } else { 0.0 };
                 // The joint frame in the parent's body, which may be a compound of welded links.
                 let frame1 = offsets[j.parent] * j.origin;
-                let data = GenericJointBuilder::new(JointAxesMask::LOCKED_REVOLUTE_AXES)
+                let data = GenericJointBuilder::new(JointAxesMask::LOCKED_FIXED_AXES & !JointAxesMask::from(free))
                     .local_frame1(frame1 * Pose::from_rotation(align))
                     .local_frame2(Pose::from_rotation(align))
-                    .limits(JointAxis::AngX, [j.lower, j.upper])
-                    .motor_model(JointAxis::AngX, MotorModel::ForceBased)
-                    .motor_position(JointAxis::AngX, start[k], servo.stiffness, motor_damping)
-                    .motor_max_force(JointAxis::AngX, servo.torque_limit)
+                    .limits(free, [j.lower, j.upper])
+                    .motor_model(free, MotorModel::ForceBased)
+                    .motor_position(free, start[k], servo.stiffness, motor_damping)
+                    .motor_max_force(free, servo.torque_limit)
                     .contacts_enabled(false)
                     .build();
                 handles[k] = Some(match cfg.joints {
@@ -273,11 +315,11 @@ impl RapierEngine {
         }
         for &k in setup.driven {
             let handle = handles[k].ok_or_else(|| RobotError::config("model", "missing joint handle"))?;
-            actuators.push(Actuator { joint: k, handle });
+            actuators.push(Actuator { joint: k, handle, axis: axes[k] });
         }
         for &k in setup.held {
             let handle = handles[k].ok_or_else(|| RobotError::config("model", "missing joint handle"))?;
-            holders.push(Actuator { joint: k, handle });
+            holders.push(Actuator { joint: k, handle, axis: axes[k] });
         }
 
         let foot = |name: &str| {
@@ -374,12 +416,12 @@ impl RapierEngine {
         }
     }
 
-    /// Rapier's own joint angle and rate of a multibody joint.
-    fn joint_coord(&self, h: JointRef) -> (f32, f32) {
-        match h {
+    /// Rapier's own joint angle and rate of an actuated joint.
+    fn joint_coord(&self, a: &Actuator) -> (f32, f32) {
+        match a.handle {
             JointRef::Multibody(h) => match self.world.multibody_joints.get(h) {
                 Some((mb, id)) => match mb.link(id) {
-                    Some(link) => (link.joint().coords()[3], mb.joint_velocity(link)[0]),
+                    Some(link) => (link.joint().coords()[coord_index(a.axis)], mb.joint_velocity(link)[0]),
                     None => (f32::NAN, f32::NAN),
                 },
                 None => (f32::NAN, f32::NAN),
@@ -389,11 +431,16 @@ impl RapierEngine {
                 let (b1, b2) = (&self.world.bodies[j.body1()], &self.world.bodies[j.body2()]);
                 let f1 = *b1.position() * j.data.local_frame1;
                 let f2 = *b2.position() * j.data.local_frame2;
-                // The relative rotation is about the frames' shared x axis.
+                // The relative rotation is about the frames' shared free axis.
                 let rel = f1.rotation.inverse() * f2.rotation;
-                let angle = 2.0 * rel.x.atan2(rel.w);
+                let sine = match a.axis {
+                    JointAxis::AngY => rel.y,
+                    JointAxis::AngZ => rel.z,
+                    _ => rel.x,
+                };
+                let angle = 2.0 * sine.atan2(rel.w);
                 let angle = (angle + std::f32::consts::PI).rem_euclid(std::f32::consts::TAU) - std::f32::consts::PI;
-                let axis = f1.rotation * Vector::X;
+                let axis = f1.rotation * axis_unit(a.axis);
                 (angle, (b2.angvel() - b1.angvel()).dot(axis))
             }
         }
@@ -414,7 +461,7 @@ impl RapierEngine {
                 JointRef::Multibody(h) => {
                     if let Some((mb, id)) = self.world.multibody_joints.get_mut(h) {
                         if let Some(link) = mb.link_mut(id) {
-                            link.joint.data.set_motor_position(JointAxis::AngX, target, servo.stiffness, 0.0);
+                            link.joint.data.set_motor_position(a.axis, target, servo.stiffness, 0.0);
                             // rapier builds a limit constraint for every limited axis
                             // every step, each a solve against the multibody's mass
                             // matrix, though it acts only once the joint is past a limit
@@ -423,18 +470,18 @@ impl RapierEngine {
                             // coordinate rapier will test is outside: same physics, bit
                             // for bit, without 18 empty solves a step.
                             let j = &joints[a.joint];
-                            let q = link.joint.coords()[3];
+                            let q = link.joint.coords()[coord_index(a.axis)];
                             if q < j.lower || q > j.upper {
-                                link.joint.data.set_limits(JointAxis::AngX, [j.lower, j.upper]);
+                                link.joint.data.set_limits(a.axis, [j.lower, j.upper]);
                             } else {
-                                link.joint.data.limit_axes.remove(JointAxis::AngX.into());
+                                link.joint.data.limit_axes.remove(a.axis.into());
                             }
                         }
                     }
                 }
                 JointRef::Impulse(h) => {
                     if let Some(j) = self.world.impulse_joints.get_mut(h, false) {
-                        j.data.set_motor_position(JointAxis::AngX, target, servo.stiffness, servo.damping);
+                        j.data.set_motor_position(a.axis, target, servo.stiffness, servo.damping);
                     }
                 }
             }
@@ -467,13 +514,13 @@ impl Backend for RapierEngine {
     }
 
     fn driven_joint(&self, i: usize) -> (f32, f32) {
-        self.actuators.get(i).map_or((f32::NAN, f32::NAN), |a| self.joint_coord(a.handle))
+        self.actuators.get(i).map_or((f32::NAN, f32::NAN), |a| self.joint_coord(a))
     }
 
     fn all_joint_angles(&self) -> Vec<f32> {
         let mut q = self.start.clone();
         for a in self.actuators.iter().chain(&self.holders) {
-            q[a.joint] = self.joint_coord(a.handle).0;
+            q[a.joint] = self.joint_coord(a).0;
         }
         q
     }
