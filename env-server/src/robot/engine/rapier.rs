@@ -170,7 +170,7 @@ pub fn solid_box(half: [f32; 3], cfg: &SimConfig, filter: Group) -> ColliderBuil
 /// instead its inverse, ~1e15, asked for a huge lateral impulse, and rapier caps the two
 /// friction impulses of a contact point together at μ·λn: the lateral one took the whole
 /// budget and the feet slid forward and back almost freely.
-fn joint_frame(axis: Vector) -> (JointAxis, Rotation) {
+pub fn joint_frame(axis: Vector) -> (JointAxis, Rotation) {
     // A half turn about z flips x and y; one about x flips z (and y).
     let about_z = Rotation::from_xyzw(0.0, 0.0, 1.0, 0.0);
     let about_x = Rotation::from_xyzw(1.0, 0.0, 0.0, 0.0);
