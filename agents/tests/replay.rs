@@ -7,7 +7,10 @@
 //! rapier one was written again when rapier's welded links became compound bodies
 //! (session 8: the 8-DoF robot's welds are no multibody joints any more), and both rapier
 //! ones again when rapier's default multibody damping was cleared (issue 13: the support
-//! arm's pitch had 0.1 N·m·s/rad of it). Its genome's
+//! arm's pitch had 0.1 N·m·s/rad of it), and again when rapier's axis-aligned joints got
+//! exact frames (issue 13: on the arm, quarter-turn frames had cost the feet their
+//! friction; the rapier distances went from 0.0268 and 0.0198 m to 0.0427 and 0.0441 m,
+//! the tree's being 0.0423 and 0.0443 m). Its genome's
 //! network runs away (|z| past 2 600 within 0.2 s), so since the CPG's network input is
 //! bounded (session 9) it replays them only as `replay-arm8-unbounded.json`, the same file
 //! with `cpg_input_limit = inf`: an old gait still replays exactly as it was recorded.
@@ -31,9 +34,9 @@ fn tmp(name: &str) -> PathBuf {
 #[test]
 fn simulation_trajectories_and_reports_are_unchanged_in_both_engines() {
     let cases = [
-        ("replay-arm8-unbounded.json", None, "replay-arm8-unbounded-rapier.csv", "distance 0.0268 m (max 0.0268 m), lowest height 0.2835 m, fell: false, time 0.20 s, distance_x_min_height fitness 0.00759\n"),
+        ("replay-arm8-unbounded.json", None, "replay-arm8-unbounded-rapier.csv", "distance 0.0427 m (max 0.0427 m), lowest height 0.2862 m, fell: false, time 0.20 s, distance_x_min_height fitness 0.01222\n"),
         ("replay-arm8-unbounded.json", Some("tree"), "replay-arm8-unbounded-tree.csv", "distance 0.0423 m (max 0.0423 m), lowest height 0.2861 m, fell: false, time 0.20 s, distance_x_min_height fitness 0.01209\n"),
-        ("replay-arm8.json", None, "replay-arm8-rapier.csv", "distance 0.0198 m (max 0.0198 m), lowest height 0.2791 m, fell: false, time 0.20 s, distance_x_min_height fitness 0.00551\n"),
+        ("replay-arm8.json", None, "replay-arm8-rapier.csv", "distance 0.0441 m (max 0.0441 m), lowest height 0.2804 m, fell: false, time 0.20 s, distance_x_min_height fitness 0.01236\n"),
         ("replay-arm8.json", Some("tree"), "replay-arm8-tree.csv", "distance 0.0443 m (max 0.0443 m), lowest height 0.2804 m, fell: false, time 0.20 s, distance_x_min_height fitness 0.01243\n"),
     ];
     for (best, engine, golden, report) in cases {
