@@ -3,12 +3,13 @@
 //!
 //! The arm leaves the torso x, z and pitch; the 8-DoF robot's driven joints all pitch. So
 //! the multibody has no lateral, roll or yaw mobility, and a contact's lateral friction
-//! row should have zero effective mass, which rapier skips. A revolute joint about y built
-//! by turning the joint's x axis onto y (a quaternion with components √½) carries rounding
-//! of about 1e-8 into roll and yaw, the row's effective inverse mass becomes ~1e-15
-//! instead of zero, its inverse asks for a huge lateral impulse, and rapier caps the two
-//! friction impulses of a contact point together at μ·λn: the lateral one takes the whole
-//! budget and the forward one is left with almost nothing. cpggym now builds an
+//! row should have a zero inverse effective mass (J M⁻¹ Jᵀ), and rapier skips such a row.
+//! A revolute joint about y built by turning the joint's x axis onto y (a quaternion with
+//! components √½) carries rounding of about 1e-8 into roll and yaw, the row's inverse
+//! effective mass becomes ~1e-15 instead of zero, its inverse asks for a huge lateral
+//! impulse, and rapier caps the two friction impulses of a contact point together at
+//! μ·λn: the lateral one takes the whole budget and the forward one is left with almost
+//! nothing. cpggym now builds an
 //! axis-aligned joint on that axis's own free rotation with exact frames
 //! (`robot::engine::rapier::joint_frame`).
 //!

@@ -166,10 +166,10 @@ pub fn solid_box(half: [f32; 3], cfg: &SimConfig, filter: Group) -> ColliderBuil
 /// rotations with roll and yaw parts of about 1e-8, and that broke rapier's friction on
 /// the support arm (issue 13): the arm and the 8-DoF robot's pitch joints leave the
 /// multibody no lateral, roll or yaw mobility, so a contact's lateral friction row has an
-/// effective mass that should be exactly zero (rapier then skips the row). At ~1e-15
-/// instead its inverse, ~1e15, asked for a huge lateral impulse, and rapier caps the two
-/// friction impulses of a contact point together at μ·λn: the lateral one took the whole
-/// budget and the feet slid forward and back almost freely.
+/// inverse effective mass (J M⁻¹ Jᵀ) that should be exactly zero (rapier then skips the
+/// row). At ~1e-15 instead its inverse, ~1e15, asked for a huge lateral impulse, and
+/// rapier caps the two friction impulses of a contact point together at μ·λn: the lateral
+/// one took the whole budget and the feet slid forward and back almost freely.
 pub fn joint_frame(axis: Vector) -> (JointAxis, Rotation) {
     // A half turn about z flips x and y; one about x flips z (and y).
     let about_z = Rotation::from_xyzw(0.0, 0.0, 1.0, 0.0);
