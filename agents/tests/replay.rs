@@ -10,7 +10,10 @@
 //! arm's pitch had 0.1 N·m·s/rad of it), and again when rapier's axis-aligned joints got
 //! exact frames (issue 13: on the arm, quarter-turn frames had cost the feet their
 //! friction; the rapier distances went from 0.0268 and 0.0198 m to 0.0427 and 0.0441 m,
-//! the tree's being 0.0423 and 0.0443 m). Its genome's
+//! the tree's being 0.0423 and 0.0443 m). Both tree ones were written again when the tree's
+//! contact sweeps became warm-started (issue 16: 8 sweeps from the last step's impulses
+//! instead of 16 from zero; joint angles moved by at most 0.001 rad, the second distance
+//! to 0.0442 m). Its genome's
 //! network runs away (|z| past 2 600 within 0.2 s), so since the CPG's network input is
 //! bounded (session 9) it replays them only as `replay-arm8-unbounded.json`, the same file
 //! with `cpg_input_limit = inf`: an old gait still replays exactly as it was recorded.
@@ -37,7 +40,7 @@ fn simulation_trajectories_and_reports_are_unchanged_in_both_engines() {
         ("replay-arm8-unbounded.json", None, "replay-arm8-unbounded-rapier.csv", "distance 0.0427 m (max 0.0427 m), lowest height 0.2862 m, fell: false, time 0.20 s, distance_x_min_height fitness 0.01222\n"),
         ("replay-arm8-unbounded.json", Some("tree"), "replay-arm8-unbounded-tree.csv", "distance 0.0423 m (max 0.0423 m), lowest height 0.2861 m, fell: false, time 0.20 s, distance_x_min_height fitness 0.01209\n"),
         ("replay-arm8.json", None, "replay-arm8-rapier.csv", "distance 0.0441 m (max 0.0441 m), lowest height 0.2804 m, fell: false, time 0.20 s, distance_x_min_height fitness 0.01236\n"),
-        ("replay-arm8.json", Some("tree"), "replay-arm8-tree.csv", "distance 0.0443 m (max 0.0443 m), lowest height 0.2804 m, fell: false, time 0.20 s, distance_x_min_height fitness 0.01243\n"),
+        ("replay-arm8.json", Some("tree"), "replay-arm8-tree.csv", "distance 0.0442 m (max 0.0442 m), lowest height 0.2804 m, fell: false, time 0.20 s, distance_x_min_height fitness 0.01240\n"),
     ];
     for (best, engine, golden, report) in cases {
         let out = tmp(golden);

@@ -40,6 +40,34 @@ fn the_tree_engine_passes_every_case_of_its_own() {
     }
 }
 
+/// The tree's cases with `sweeps` Gauss–Seidel sweeps, warm-started or not.
+fn tree_cases_with(sweeps: usize, warm_start: bool) -> Vec<Case> {
+    let mut contact = cpggym_env::robot::engine::ContactParams::default();
+    contact.tree.sweeps = sweeps;
+    contact.tree.warm_start = warm_start;
+    fidelity::ours_cases(Engine::Tree, SuiteEngine::Tree, &contact).unwrap().cases
+}
+
+#[test]
+fn warm_started_sweeps_hold_a_box_on_the_incline_that_as_few_cold_ones_let_creep() {
+    // Measured (docs/benchmarks.md): from zero each step, 4 sweeps let the box creep
+    // 1.45 mm down a slope it should stick to; from the last step's impulses 0.005 mm.
+    let (warm, cold) = (tree_cases_with(4, true), tree_cases_with(4, false));
+    let (w, c) = (case(&warm, "incline/stick-travel"), case(&cold, "incline/stick-travel"));
+    assert!(w.pass && !c.pass, "warm {w:?}, cold {c:?}");
+}
+
+#[test]
+fn the_default_sweeps_give_the_converged_stand() {
+    // The default (8 sweeps, warm-started) stands as 64 sweeps do: the solver has
+    // converged, so the sweep count is a speed setting, not a contact model.
+    let (default, many) = (cases(Engine::Tree, SuiteEngine::Tree).0, tree_cases_with(64, true));
+    for name in ["standing/sag", "standing/tilt"] {
+        let (a, b) = (case(&default, name).value, case(&many, name).value);
+        assert!((a - b).abs() <= 0.02 * b.abs() + 1e-3, "{name}: {a} with the default, {b} with 64 sweeps");
+    }
+}
+
 #[test]
 fn rapier_passes_every_case_of_its_own_also_the_box_welded_in_a_multibody() {
     let (cases, _) = cases(Engine::Rapier, SuiteEngine::Rapier);

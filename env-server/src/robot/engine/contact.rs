@@ -102,8 +102,11 @@ pub struct TreeContact {
     pub max_push_out: f64,
     /// Gap (m) under which a point gets a contact row even at rest. Default 0.002.
     pub margin: f64,
-    /// Projected Gauss–Seidel sweeps per step. Default 16.
+    /// Projected Gauss–Seidel sweeps per step. Default 8.
     pub sweeps: usize,
+    /// Start each step's sweeps from the impulses the same contact points and limits
+    /// carried in the step before. Default true.
+    pub warm_start: bool,
 }
 
 impl Default for TreeContact {
@@ -113,7 +116,8 @@ impl Default for TreeContact {
             slop: 0.0005,
             max_push_out: 0.5,
             margin: 0.002,
-            sweeps: 16,
+            sweeps: 8,
+            warm_start: true,
         }
     }
 }

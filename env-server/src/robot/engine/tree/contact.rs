@@ -36,6 +36,7 @@ impl World {
     #[inline(never)]
     pub(super) fn build_rows(&self, ws: &mut Workspace) {
         let dt = self.params.dt;
+        let warm = self.params.contact.warm_start;
         let (v, w, nu_free) = (&ws.v, &ws.w, &ws.nu);
         let contacts = &mut ws.contacts;
         contacts.clear();
@@ -51,7 +52,7 @@ impl World {
                     continue;
                 }
             }
-            for pt in &self.bodies[i].points {
+            for (j, pt) in self.bodies[i].points.iter().enumerate() {
                 let p = self.pos[i] + self.rot[i] * pt.local;
                 let r = p - self.com[i];
                 let vp = v[i] + w[i].cross(r);
@@ -63,7 +64,8 @@ impl World {
                 // v_c + ω_c × u: J's three rows (x, y, z) per column.
                 let u = p - DVec3::Z * pt.radius - self.root_pos;
                 let target = normal_target(&self.params.contact, gap, vp.z, dt, self.params.restitution, self.params.contact_stiffness_scale);
-                let c = contacts.next(i, target, pt.friction);
+                let point = self.point_base[i] + j;
+                let c = contacts.next(i, point, target, pt.friction, if warm { self.warm[point] } else { DVec3::ZERO });
                 c.y.extend(self.cols[i].iter().map(|&k| {
                     let (om, vk) = self.motion[k];
                     vk + om.cross(u)
@@ -76,14 +78,15 @@ impl World {
             let k = self.nr + d;
             let body = self.dof_body[d];
             let (q, qd) = (self.q[d], nu_free[k]);
-            for (sign, gap) in [(1.0, q - dr.limits[0]), (-1.0, dr.limits[1] - q)] {
+            for (side, (sign, gap)) in [(1.0, q - dr.limits[0]), (-1.0, dr.limits[1] - q)].into_iter().enumerate() {
                 let closing = -sign * qd;
                 if gap > dt * closing.max(0.0) {
                     continue;
                 }
                 let target = normal_target(&self.params.contact, gap, sign * qd, dt, 0.0, 1.0);
                 // The body's columns end with its own DoF, k.
-                let row = limits.next(body, target);
+                let slot = 2 * d + side;
+                let row = limits.next(body, slot, target, if warm { self.warm_limit[slot] } else { 0.0 });
                 let m = self.cols[body].len();
                 row.y.resize(m, 0.0);
                 row.y[m - 1] = sign;
@@ -125,6 +128,23 @@ impl World {
         let (contact_runs, limit_runs) = (&mut ws.runs, &mut ws.limit_runs);
         runs_of(contacts.iter().map(|c| c.body), contact_runs);
         runs_of(limits.iter().map(|r| r.body), limit_runs);
+        // Warm-started impulses already act: start the sum from them.
+        for c in contacts.iter() {
+            if c.impulse != DVec3::ZERO {
+                for (&k, y) in self.cols[c.body].iter().zip(&c.y) {
+                    acc[k] += c.impulse.z * y.z;
+                    acc[k] += c.impulse.x * y.x;
+                    acc[k] += c.impulse.y * y.y;
+                }
+            }
+        }
+        for r in limits.iter() {
+            if r.impulse != 0.0 {
+                for (&k, &y) in self.cols[r.body].iter().zip(&r.y) {
+                    acc[k] += r.impulse * y;
+                }
+            }
+        }
         let local = &mut ws.local;
         for _ in 0..self.params.contact.sweeps {
             for &(start, end) in contact_runs.iter() {

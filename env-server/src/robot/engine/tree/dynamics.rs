@@ -13,9 +13,18 @@ use super::workspace::{Composite, Workspace};
 use super::world::World;
 use rapier3d::glamx::{DMat3, DQuat, DVec3};
 
+/// R diag(d) Rᵀ as Σ_k d_k r_k r_kᵀ over R's columns: a third of two matrix products.
 fn world_inertia(rot: DQuat, diag: DVec3) -> DMat3 {
     let r = DMat3::from_quat(rot);
-    r * DMat3::from_diagonal(diag) * r.transpose()
+    let (a, b, e) = (r.x_axis * diag.x, r.y_axis * diag.y, r.z_axis * diag.z);
+    let col = |k: usize| a * r.x_axis[k] + b * r.y_axis[k] + e * r.z_axis[k];
+    DMat3::from_cols(col(0), col(1), col(2))
+}
+
+/// `inertia` (about the centre of mass) moved to a point `c` away: + m (|c|² 1 − c cᵀ).
+fn shifted(inertia: DMat3, mass: f64, c: DVec3) -> DMat3 {
+    let (mcc, mc) = (mass * c.length_squared(), c * mass);
+    DMat3::from_cols(inertia.x_axis + DVec3::X * mcc - mc * c.x, inertia.y_axis + DVec3::Y * mcc - mc * c.y, inertia.z_axis + DVec3::Z * mcc - mc * c.z)
 }
 
 impl World {
@@ -29,13 +38,11 @@ impl World {
         // tree so that each body holds its subtree's.
         for i in 0..self.bodies.len() {
             let b = &self.bodies[i];
-            let inertia = world_inertia(self.rot[i], b.inertia);
             let c = self.com[i] - r0;
+            let inertia = world_inertia(self.rot[i], b.inertia);
             let lin = b.mass * (ws.acc[i] - self.params.gravity) - self.external.iter().filter(|e| e.0 == i).fold(DVec3::ZERO, |s, e| s + e.1);
             let ang = inertia * ws.alpha[i] + ws.w[i].cross(inertia * ws.w[i]);
-            // Parallel axes: I + m (|c|² 1 − c cᵀ).
-            let shift = DMat3::from_diagonal(DVec3::splat(c.length_squared())) - DMat3::from_cols(c * c.x, c * c.y, c * c.z);
-            ws.composite[i] = Composite { mass: b.mass, moment: c * b.mass, inertia: inertia + shift * b.mass, force: lin, torque: ang + c.cross(lin) };
+            ws.composite[i] = Composite { mass: b.mass, moment: c * b.mass, inertia: shifted(inertia, b.mass, c), force: lin, torque: ang + c.cross(lin) };
         }
         self.external.clear();
         for i in (1..self.bodies.len()).rev() {

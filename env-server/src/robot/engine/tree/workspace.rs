@@ -135,6 +135,8 @@ impl<T> Pool<T> {
 pub(super) struct Contact {
     /// The body whose point it is.
     pub(super) body: usize,
+    /// The point's index among all the world's points (`World::warm`).
+    pub(super) point: usize,
     /// J's three rows per column (the point's velocity per unit rate), then
     /// y = L⁻ᵀ Jᵀ there (zero elsewhere).
     pub(super) y: Vec<DVec3>,
@@ -154,20 +156,21 @@ pub(super) struct Contact {
 
 impl Contact {
     fn with_capacity(dofs: usize) -> Self {
-        Contact { body: 0, y: Vec::with_capacity(dofs), y_hat: Vec::with_capacity(dofs), free: DVec3::ZERO, inv_diag: DVec3::ZERO, target: 0.0, mu: 0.0, impulse: DVec3::ZERO }
+        Contact { body: 0, point: 0, y: Vec::with_capacity(dofs), y_hat: Vec::with_capacity(dofs), free: DVec3::ZERO, inv_diag: DVec3::ZERO, target: 0.0, mu: 0.0, impulse: DVec3::ZERO }
     }
 }
 
 impl Pool<Contact> {
-    /// A new contact on `body`, its buffers empty.
-    pub(super) fn next(&mut self, body: usize, target: f64, mu: f64) -> &mut Contact {
+    /// A new contact at `point` of `body` starting from `impulse`, its buffers empty.
+    pub(super) fn next(&mut self, body: usize, point: usize, target: f64, mu: f64, impulse: DVec3) -> &mut Contact {
         let c = self.slot(|| Contact::with_capacity(0));
         c.body = body;
+        c.point = point;
         c.y.clear();
         c.y_hat.clear();
         c.target = target;
         c.mu = mu;
-        c.impulse = DVec3::ZERO;
+        c.impulse = impulse;
         c
     }
 }
@@ -177,6 +180,8 @@ impl Pool<Contact> {
 pub(super) struct Limit {
     /// The body whose joint it is.
     pub(super) body: usize,
+    /// Its index among the world's limits: 2 × DoF, + 1 for the upper one.
+    pub(super) slot: usize,
     /// J on those columns, then y = L⁻ᵀ Jᵀ.
     pub(super) y: Vec<f64>,
     /// D⁻¹ y.
@@ -193,19 +198,20 @@ pub(super) struct Limit {
 
 impl Limit {
     fn with_capacity(dofs: usize) -> Self {
-        Limit { body: 0, y: Vec::with_capacity(dofs), y_hat: Vec::with_capacity(dofs), free: 0.0, inv_diag: 0.0, target: 0.0, impulse: 0.0 }
+        Limit { body: 0, slot: 0, y: Vec::with_capacity(dofs), y_hat: Vec::with_capacity(dofs), free: 0.0, inv_diag: 0.0, target: 0.0, impulse: 0.0 }
     }
 }
 
 impl Pool<Limit> {
-    /// A new limit row on `body`, its buffers empty.
-    pub(super) fn next(&mut self, body: usize, target: f64) -> &mut Limit {
+    /// A new limit row `slot` on `body` starting from `impulse`, its buffers empty.
+    pub(super) fn next(&mut self, body: usize, slot: usize, target: f64, impulse: f64) -> &mut Limit {
         let r = self.slot(|| Limit::with_capacity(0));
         r.body = body;
+        r.slot = slot;
         r.y.clear();
         r.y_hat.clear();
         r.target = target;
-        r.impulse = 0.0;
+        r.impulse = impulse;
         r
     }
 }

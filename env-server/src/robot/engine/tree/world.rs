@@ -155,6 +155,13 @@ pub struct World {
     /// Radius round each body's origin that holds all its contact points with their
     /// spheres (`-inf` for a body with none): the contact rows' cull.
     pub(super) reach: Vec<f64>,
+    /// Index of each body's first contact point among all the world's points.
+    pub(super) point_base: Vec<usize>,
+    /// The impulse (friction x, y, normal z; N·s) each point carried in the last step,
+    /// zero where it did not touch: the next step's warm start.
+    pub(super) warm: Vec<DVec3>,
+    /// The same for each joint limit (2 × DoF, + 1 for the upper).
+    pub(super) warm_limit: Vec<f64>,
     /// Normal impulse carried by each body's ground contacts in the last step (N·s).
     pub(super) contact_impulse: Vec<f64>,
     /// Forces (N) at bodies' centres of mass for the next step.
@@ -246,6 +253,9 @@ impl World {
             anchor: vec![DVec3::ZERO; nb],
             axis: vec![DVec3::ZERO; nb],
             ws: Workspace::new(nb, mass, max_contacts, max_limits),
+            point_base: bodies.iter().scan(0, |next, b| { let first = *next; *next += b.points.len(); Some(first) }).collect(),
+            warm: vec![DVec3::ZERO; max_contacts],
+            warm_limit: vec![0.0; max_limits],
             reach: bodies.iter().map(|b| b.points.iter().map(|p| p.local.length() + p.radius).fold(f64::NEG_INFINITY, f64::max)).collect(),
             contact_impulse: vec![0.0; nb],
             // Room for the pushes of a step, so that the first one does not allocate.
@@ -320,8 +330,14 @@ impl World {
             self.build_rows(&mut ws);
             self.solve_rows(&mut ws);
             self.contact_impulse.iter_mut().for_each(|x| *x = 0.0);
+            self.warm.iter_mut().for_each(|x| *x = DVec3::ZERO);
+            self.warm_limit.iter_mut().for_each(|x| *x = 0.0);
             for c in ws.contacts.as_slice() {
                 self.contact_impulse[c.body] += c.impulse.z;
+                self.warm[c.point] = c.impulse;
+            }
+            for r in ws.limits.as_slice() {
+                self.warm_limit[r.slot] = r.impulse;
             }
             std::mem::swap(&mut self.nu, &mut ws.nu);
             self.integrate_positions();
