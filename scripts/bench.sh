@@ -15,13 +15,18 @@ rm -rf "$OUT" && mkdir -p "$OUT"
 echo "== machine"; nproc; grep -m1 'model name' /proc/cpuinfo; free -g | head -2
 echo "== sim-bench (rapier and the tree, with MuJoCo and PyBullet on our URDF in 3 interleaved rounds)"
 CPGGYM_PYTHON="$PY" "$BIN/cpggym-server" sim-bench --sweep --seconds 10 --rounds 3
+echo "== GA evaluation and step_many on 1 and 2 cores (interleaved)"
+"$PY" bench/cores.py --rounds 3
 echo "== client benchmark"
 "$PY" -m cpggym.bench --steps 2700
 "$PY" -m cpggym.bench --ab --rounds 60 --steps 9000
 echo "== GA: the report's experiment (18 DoF, rods4, 20 s episodes), 30 individuals"
 GENS=3; [ "${BENCH_GA_FULL:-0}" = 1 ] && GENS=70
-/usr/bin/time -f "wall %e s" "$BIN/cpggym-ga" evolve --preset bioloid18-rods4 --population 30 --generations "$GENS" --out "$OUT/report-rods4"
-tail -1 "$OUT/report-rods4/history.csv"
+for engine in tree rapier; do
+  /usr/bin/time -f "$engine wall %e s" "$BIN/cpggym-ga" evolve --preset bioloid18-rods4 --population 30 --generations "$GENS" --seed 1 \
+    --engine "$engine" --out "$OUT/report-rods4-$engine"
+  tail -1 "$OUT/report-rods4-$engine/history.csv"
+done
 echo "== GA: in-process against remote (gait-mode evaluations through cpggym-server)"
 PORT="$("$PY" -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')"
 "$BIN/cpggym-server" serve --bind "tcp://127.0.0.1:$PORT" & SP=$!
