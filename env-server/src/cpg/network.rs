@@ -131,6 +131,8 @@ pub struct Network {
     t: f64,
     z1: Vec<f64>,
     z2: Vec<f64>,
+    /// What each oscillator feeds the others in a step (scratch, kept to not allocate).
+    src: (Vec<f64>, Vec<f64>),
 }
 
 impl Network {
@@ -138,7 +140,7 @@ impl Network {
     pub fn new(params: CpgParams) -> Result<Self, ConfigError> {
         params.validate()?;
         let n = params.len();
-        Ok(Self { params, states: vec![OscillatorState::default(); n], t: 0.0, z1: vec![0.0; n], z2: vec![0.0; n] })
+        Ok(Self { params, states: vec![OscillatorState::default(); n], t: 0.0, z1: vec![0.0; n], z2: vec![0.0; n], src: (vec![0.0; n], vec![0.0; n]) })
     }
 
     /// Returns to the initial state and time zero. Every evaluation starts from here, so
@@ -182,26 +184,36 @@ impl Network {
     pub fn inputs(&self) -> (Vec<f64>, Vec<f64>) {
         let mut z1 = vec![0.0; self.len()];
         let mut z2 = vec![0.0; self.len()];
-        self.compute_inputs(&mut z1, &mut z2);
+        let mut src = (z1.clone(), z2.clone());
+        self.compute_inputs(&mut src, &mut z1, &mut z2);
         (z1, z2)
     }
 
-    fn compute_inputs(&self, z1: &mut [f64], z2: &mut [f64]) {
+    fn compute_inputs(&self, src: &mut (Vec<f64>, Vec<f64>), z1: &mut [f64], z2: &mut [f64]) {
         let n = self.len();
+        // What each oscillator feeds the others, once per step rather than once per pair:
+        // Liu's signed inner state, or Shan's output split by sign.
+        let (src1, src2) = (&mut src.0, &mut src.1);
+        for (j, s) in self.states.iter().enumerate() {
+            match self.params.input_model {
+                InputModel::Liu => (src1[j], src2[j]) = (s.u2 - s.u1, 0.0),
+                InputModel::Shan => {
+                    let o = s.output();
+                    (src1[j], src2[j]) = (o.max(0.0), o.min(0.0));
+                }
+            }
+        }
+        let shan = self.params.input_model == InputModel::Shan;
         for i in 0..n {
             let row = &self.params.coupling[i * n..(i + 1) * n];
             let (mut a1, mut a2) = (0.0, 0.0);
-            for (j, (&a, s)) in row.iter().zip(&self.states).enumerate() {
+            for (j, &a) in row.iter().enumerate() {
                 if j == i || a == 0.0 {
                     continue;
                 }
-                match self.params.input_model {
-                    InputModel::Liu => a1 += a * (s.u2 - s.u1),
-                    InputModel::Shan => {
-                        let o = s.output();
-                        a1 += a * o.max(0.0);
-                        a2 += a * o.min(0.0);
-                    }
+                a1 += a * src1[j];
+                if shan {
+                    a2 += a * src2[j];
                 }
             }
             // `clamp` leaves a value inside the bound exactly as it is, so a network that
@@ -222,7 +234,9 @@ impl Network {
     /// 0.4 takes a single step, exactly its eqs (5)–(6).
     pub fn step(&mut self, dt: f64) {
         let (mut z1, mut z2) = (std::mem::take(&mut self.z1), std::mem::take(&mut self.z2));
-        self.compute_inputs(&mut z1, &mut z2);
+        let mut src = std::mem::take(&mut self.src);
+        self.compute_inputs(&mut src, &mut z1, &mut z2);
+        self.src = src;
         for (i, s) in self.states.iter_mut().enumerate() {
             let u0 = self.params.tonic[i].at(self.t);
             let p = &self.params.oscillators[i];
