@@ -1,4 +1,4 @@
-//! A finding of issue 13's support-arm work, not fixed here: rapier 0.36.1 moves a dynamic
+//! A finding of issue 13's support-arm work: rapier 0.36.1 moves a dynamic
 //! multibody root's frame origin with its centre of mass's velocity. The root's free joint
 //! takes the body's velocity at its centre of mass as its linear DoFs
 //! (`Multibody::update_velocities`) but integrates them into the frame origin's coordinates
@@ -7,6 +7,9 @@
 //! of mass travels. A rigid body does not. cpggym's free-standing and rod-supported robot
 //! is such a root in rapier (its torso, with whatever is welded to it); the support arm is
 //! not (the torso is a child of the arm's anchor, whose joint carries the offset).
+//! cpggym works around it by putting a free torso body's frame at its centre of mass
+//! (`robot::engine::rapier`, checked on the robot by tests/rapier_robot_root.rs); these
+//! tests pin rapier's own behaviour, for the day the workaround can go.
 //! The day rapier integrates the root about its centre of mass the second test fails and
 //! says so.
 

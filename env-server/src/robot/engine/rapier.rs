@@ -11,6 +11,9 @@
 //! parent's rigid body, one compound body per group of welded links (fewer DoFs, fewer
 //! solves).
 //!
+//! A free torso's body has its frame at its centre of mass, not at the torso's origin:
+//! rapier turns a multibody's free root about its frame origin (see `build`).
+//!
 //! rapier gives every free angular DoF of a multibody joint a damping of 0.1 N·m·s/rad
 //! unless told otherwise, the free joint of a dynamic root included. On bodies of this
 //! size that is no small drag: it made the fidelity suite's box of two welded halves tip
@@ -58,8 +61,9 @@ pub struct RapierEngine {
     /// Each model link's rigid body: its own, or the compound body of the nearest ancestor
     /// it is welded to.
     links: Vec<RigidBodyHandle>,
-    /// Each model link's frame in its rigid body's frame (identity for a link with a
-    /// body of its own).
+    /// Each model link's frame in its rigid body's frame: identity for a link with a
+    /// body of its own, but for a free torso, whose body's frame is at its centre of mass
+    /// (see `build`).
     offsets: Vec<Pose>,
     torso: RigidBodyHandle,
     feet: [ColliderHandle; 2],
@@ -219,10 +223,37 @@ impl RapierEngine {
         for (li, link) in model.links.iter().enumerate().filter(|&(li, _)| owner[li] != li) {
             mass[owner[li]] += MassProperties::new(link.com, link.mass, link.inertia).transform_by(&offsets[li]);
         }
+        // rapier 0.36 integrates a dynamic multibody root as if its free joint's linear DoFs
+        // moved the body's frame origin, while they are its centre of mass's velocity: a root
+        // whose centre of mass is off its origin turns about the origin, and its centre of
+        // mass drifts by the offset times the turn (tests/rapier_multibody_root_spin.rs pins
+        // rapier's behaviour; tests/rapier_robot_root.rs this robot's). The torso's body is
+        // such a root when it is free (no support, or rods) and carries multibody joints, so
+        // there its frame is put at its centre of mass (the compound one, welded links
+        // included): its offset, and that of every link welded into it, starts with the
+        // shift, and everything placed through `offsets` (boxes, child joints, link poses,
+        // the torso state) follows. The support arm's torso is a child, whose joint carries
+        // the offset exactly; a fixed torso and rapier's rigid bodies turn about their
+        // centre of mass already: those keep the torso's own frame.
+        let free_root = !torso_fixed
+            && cfg.support != Support::Arm
+            && cfg.joints == JointModel::Multibody
+            && model.joints.iter().any(|j| owner[j.child] == j.child);
+        let mut offsets = offsets;
+        if free_root {
+            let com = mass[0].local_com;
+            let to_com = Pose::from_translation(-com);
+            for li in (0..model.links.len()).filter(|&li| owner[li] == 0) {
+                offsets[li] = to_com * offsets[li];
+            }
+            mass[0].local_com -= com;
+        }
         let mut bodies = vec![None; model.links.len()];
         for li in (0..model.links.len()).filter(|&li| owner[li] == li) {
             let builder = if li == 0 && torso_fixed { RigidBodyBuilder::fixed() } else { RigidBodyBuilder::dynamic() };
-            bodies[li] = Some(world.insert_body(builder.pose(poses[li]).can_sleep(false).additional_mass_properties(mass[li])));
+            // The body's frame: the link's, unless shifted to the root's centre of mass above.
+            let pose = poses[li] * offsets[li].inverse();
+            bodies[li] = Some(world.insert_body(builder.pose(pose).can_sleep(false).additional_mass_properties(mass[li])));
         }
         let links: Vec<RigidBodyHandle> = owner.iter().map(|&o| bodies[o].ok_or_else(|| RobotError::config("model", "a link without a body"))).collect::<Result<_, _>>()?;
         let mut first_box = vec![None; model.links.len()];
@@ -236,7 +267,8 @@ impl RapierEngine {
 
         // Rods: massless capsules on the torso that only meet the ground.
         for tip in cfg.support.rod_tips(&cfg.rods, start_height) {
-            let (a, b) = (Vector::from(tip.a), Vector::from(tip.b));
+            // The tips are in the torso's frame, the collider in its body's.
+            let (a, b) = (offsets[0].transform_point(Vector::from(tip.a)), offsets[0].transform_point(Vector::from(tip.b)));
             // A zero-length capsule is degenerate for the contact generator: use a ball.
             let shape = if a == b {
                 ColliderBuilder::ball(cfg.rods.tip_radius).translation(a)
@@ -258,7 +290,7 @@ impl RapierEngine {
             let anchor = world.insert_body(RigidBodyBuilder::fixed());
             let arm = GenericJointBuilder::new(JointAxesMask::LIN_Y | JointAxesMask::ANG_X | JointAxesMask::ANG_Z)
                 .local_frame1(root)
-                .local_frame2(Pose::identity())
+                .local_frame2(offsets[0])
                 .contacts_enabled(false)
                 .build();
             match cfg.joints {
@@ -532,7 +564,10 @@ impl Backend for RapierEngine {
 
     fn torso(&self) -> TorsoState {
         let b = &self.world.bodies[self.torso];
-        TorsoState { position: b.translation(), rotation: *b.rotation(), linvel: b.linvel(), angvel: b.angvel() }
+        // The model torso's frame, which need not be its body's (see `build`); rapier's
+        // linear velocity is the body's centre of mass's either way.
+        let frame = *b.position() * self.offsets[0];
+        TorsoState { position: frame.translation, rotation: frame.rotation, linvel: b.linvel(), angvel: b.angvel() }
     }
 
     fn foot_contacts(&self) -> [bool; 2] {
