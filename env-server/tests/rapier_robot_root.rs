@@ -83,3 +83,36 @@ fn the_torso_state_is_the_model_torsos_frame() {
         }
     }
 }
+
+/// The 8-DoF robot free-standing (its hip yaw and roll links welded into the torso's
+/// body), its eight joints driven together by a 2 Hz sine of 0.6 rad about the stand pose
+/// for 0.2 s: the torso's forward travel (m) and pitch (degrees, positive forward).
+fn free_symmetric_drive(engine: Engine) -> (f32, f32) {
+    let model = Arc::new(RobotModel::bioloid().expect("the bundled model"));
+    let stand: Vec<f32> = model.joints.iter().map(|j| j.stand).collect();
+    let joint = |n: &str| model.joints.iter().position(|j| j.name == n).unwrap_or_else(|| panic!("no joint {n}"));
+    let driven: Vec<usize> = ["r_shoulder_pitch", "l_shoulder_pitch", "r_hip_pitch", "l_hip_pitch", "r_knee", "l_knee", "r_ankle_pitch", "l_ankle_pitch"].map(joint).to_vec();
+    let cfg = SimConfig { engine, ..SimConfig::default() };
+    let mut robot = SimRobot::new(model.clone(), cfg, &driven, &stand).expect("the robot builds");
+    let dt = robot.dt() as f32;
+    for k in 0..40 {
+        let s = 0.6 * (2.0 * std::f32::consts::PI * 2.0 * k as f32 * dt).sin();
+        let goals: Vec<f32> = driven.iter().map(|&j| stand[j] + s).collect();
+        robot.set_targets(&goals).expect("goals in range");
+        robot.step().expect("a step");
+    }
+    let t = robot.torso();
+    let up = t.rotation * Vector::Z;
+    (t.position.x, up.x.atan2(up.z).to_degrees())
+}
+
+#[test]
+fn the_free_8dof_robot_moves_its_torso_alike_in_rapier_and_the_tree() {
+    let (rapier_x, rapier_pitch) = free_symmetric_drive(Engine::Rapier);
+    let (tree_x, tree_pitch) = free_symmetric_drive(Engine::Tree);
+    // Measured: rapier 0.0625 m and 24.3°, the tree 0.0638 m and 24.5°. Before the
+    // workaround rapier's torso went 0.0431 m, at nearly the same pitch (24.1°).
+    assert!(tree_x > 0.03 && tree_pitch > 5.0, "the torso barely moved ({tree_x} m, {tree_pitch}°): the comparison would be vacuous");
+    assert!((rapier_x - tree_x).abs() < 0.1 * tree_x, "rapier's torso went {rapier_x} m, the tree's {tree_x} m");
+    assert!((rapier_pitch - tree_pitch).abs() < 0.1 * tree_pitch, "rapier pitched {rapier_pitch}°, the tree {tree_pitch}°");
+}
