@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """GA evaluation and ``step_many`` on one core and on all cores, side by side.
 
-    python bench/cores.py [--rounds 3] [--threads 1,2] [--json]
+    python bench/cores.py [--rounds 3] [--threads 1,2] [--envs 16] [--json]
 
 Each round runs, for every thread count in turn:
 - the GA: ``cpggym-ga evolve --preset bioloid18-rods4 --population 30 --generations 8
@@ -9,7 +9,7 @@ Each round runs, for every thread count in turn:
   its own checkpoint (evaluations over the wall seconds from generation 0 to the last,
   so process start-up is left out);
 - ``step_many``: a private cpggym-server with ``RAYON_NUM_THREADS=T`` (its parallel loop)
-  stepping 16 ``bioloid18-rods4`` envs in cpg mode, zero actions, autoreset, over
+  stepping ``--envs`` ``bioloid18-rods4`` envs (default 16) in cpg mode, zero actions, autoreset, over
   ZeroMQ (issue 16's target: at least 1.8x on 2 cores against 1).
 
 Figures are medians over the rounds, with the range; the ratio is each thread count's
@@ -34,7 +34,7 @@ from cpggym.client import Connection, f32_bin  # noqa: E402
 from cpggym.server import EmbeddedServer, find_server  # noqa: E402
 
 GA = ["--preset", "bioloid18-rods4", "--population", "30", "--generations", "8", "--seed", "1", "--engine", "tree"]
-ENVS, PRESET = 16, "bioloid18-rods4"
+PRESET = "bioloid18-rods4"
 
 
 def ga_rate(threads: int) -> float:
@@ -48,15 +48,16 @@ def ga_rate(threads: int) -> float:
         return ck["evaluations"] / ck["wall_seconds"]
 
 
-def step_many_rate(threads: int, rounds: int = 30) -> float:
-    """Env-steps per second of ``step_many`` over ``ENVS`` envs on a server whose
-    parallel loop has ``threads`` threads."""
+def step_many_rate(threads: int, envs: int, steps: int = 480) -> float:
+    """Env-steps per second of ``step_many`` over ``envs`` envs on a server whose
+    parallel loop has ``threads`` threads (about ``steps`` env-steps)."""
+    rounds = max(5, steps // envs)
     srv = EmbeddedServer(extra_env={"RAYON_NUM_THREADS": str(threads)})
     try:
         conn = Connection(srv.endpoint)
         try:
             made = [conn.request({"cmd": "make", "env_id": "cpggym/BioloidCPG-v0", "kwargs": {"preset": PRESET}})
-                    for _ in range(ENVS)]
+                    for _ in range(envs)]
             hs = [m["env"] for m in made]
             for h in hs:
                 conn.request({"cmd": "reset", "env": h, "seed": h})
@@ -67,7 +68,7 @@ def step_many_rate(threads: int, rounds: int = 30) -> float:
             t0 = time.perf_counter()
             for _ in range(rounds):
                 conn.request(request)
-            return ENVS * rounds / (time.perf_counter() - t0)
+            return envs * rounds / (time.perf_counter() - t0)
         finally:
             conn.close()
     finally:
@@ -82,6 +83,7 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--rounds", type=int, default=3)
     p.add_argument("--threads", default="1,2", help="comma-separated thread counts, the first the baseline")
+    p.add_argument("--envs", type=int, default=16, help="envs in each step_many")
     p.add_argument("--json", action="store_true")
     a = p.parse_args()
     counts = [int(t) for t in a.threads.split(",")]
@@ -91,15 +93,16 @@ def main() -> int:
     for _ in range(a.rounds):
         for t in counts:
             figures["ga_evaluations_per_second"][t].append(ga_rate(t))
-            figures["step_many_env_steps_per_second"][t].append(step_many_rate(t))
-    report = {"cpus": os.cpu_count(), "rounds": a.rounds, "envs": ENVS, "preset": PRESET}
+            figures["step_many_env_steps_per_second"][t].append(step_many_rate(t, a.envs))
+    report = {"cpus": os.cpu_count(), "rounds": a.rounds, "envs": a.envs, "preset": PRESET}
     for name, by_threads in figures.items():
         base = statistics.median(by_threads[counts[0]])
         report[name] = {str(t): dict(spread(xs), ratio=statistics.median(xs) / base) for t, xs in by_threads.items()}
     if a.json:
         print(json.dumps(report, indent=1))
         return 0
-    print(f"{report['cpus']} CPUs, {a.rounds} interleaved rounds: median [min-max], ratio over {counts[0]} thread(s)")
+    print(f"{report['cpus']} CPUs, {a.rounds} interleaved rounds, step_many of {a.envs} envs: median [min-max], "
+          f"ratio over {counts[0]} thread(s)")
     for name in figures:
         for t, f in report[name].items():
             print(f"{name:32s} {t:>2} threads {f['median']:9.1f} [{f['min']:.1f}-{f['max']:.1f}]  {f['ratio']:.2f}x")
