@@ -48,9 +48,11 @@ def ga_rate(threads: int) -> float:
         return ck["evaluations"] / ck["wall_seconds"]
 
 
-def step_many_rate(threads: int, envs: int, steps: int = 480) -> float:
+def step_many_rate(threads: int, envs: int, steps: int = 480) -> tuple:
     """Env-steps per second of ``step_many`` over ``envs`` envs on a server whose
-    parallel loop has ``threads`` threads (about ``steps`` env-steps)."""
+    parallel loop has ``threads`` threads (about ``steps`` env-steps), as the client sees
+    them and over the server's own compute time (its ``stats``: the request's work,
+    without transport and the client)."""
     rounds = max(5, steps // envs)
     srv = EmbeddedServer(extra_env={"RAYON_NUM_THREADS": str(threads)})
     try:
@@ -65,14 +67,19 @@ def step_many_rate(threads: int, envs: int, steps: int = 480) -> float:
             acts = [f32_bin(np.zeros(n, dtype=np.float32)) for _ in hs]
             request = {"cmd": "step_many", "envs": hs, "actions": acts, "dtype": "float32", "autoreset": True}
             conn.request(request)
-            t0 = time.perf_counter()
+            c0, t0 = compute_seconds(conn), time.perf_counter()
             for _ in range(rounds):
                 conn.request(request)
-            return envs * rounds / (time.perf_counter() - t0)
+            wall = time.perf_counter() - t0
+            return envs * rounds / wall, envs * rounds / (compute_seconds(conn) - c0)
         finally:
             conn.close()
     finally:
         srv.stop()
+
+
+def compute_seconds(conn) -> float:
+    return float(conn.request({"cmd": "stats"})["session"]["compute_seconds"])
 
 
 def spread(xs):
@@ -89,11 +96,14 @@ def main() -> int:
     counts = [int(t) for t in a.threads.split(",")]
     if len(counts) < 2 or any(t < 1 for t in counts):
         p.error("--threads needs at least two counts of 1 or more, e.g. 1,2")
-    figures = {"ga_evaluations_per_second": {t: [] for t in counts}, "step_many_env_steps_per_second": {t: [] for t in counts}}
+    figures = {"ga_evaluations_per_second": {t: [] for t in counts}, "step_many_env_steps_per_second": {t: [] for t in counts},
+               "step_many_env_steps_per_server_second": {t: [] for t in counts}}
     for _ in range(a.rounds):
         for t in counts:
             figures["ga_evaluations_per_second"][t].append(ga_rate(t))
-            figures["step_many_env_steps_per_second"][t].append(step_many_rate(t, a.envs))
+            client, server = step_many_rate(t, a.envs)
+            figures["step_many_env_steps_per_second"][t].append(client)
+            figures["step_many_env_steps_per_server_second"][t].append(server)
     report = {"cpus": os.cpu_count(), "rounds": a.rounds, "envs": a.envs, "preset": PRESET}
     for name, by_threads in figures.items():
         base = statistics.median(by_threads[counts[0]])
