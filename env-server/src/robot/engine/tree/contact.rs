@@ -147,32 +147,28 @@ impl World {
         }
         let local = &mut ws.local;
         for _ in 0..self.params.contact.sweeps {
-            for &(start, end) in contact_runs.iter() {
-                let cols = &self.cols[contacts[start].body];
-                local.clear();
-                local.extend(cols.iter().map(|&c| acc[c]));
-                for c in &mut contacts[start..end] {
-                    solve_contact(c, local);
-                }
-                for (&c, &x) in cols.iter().zip(local.iter()) {
-                    acc[c] = x;
-                }
-            }
-            for &(start, end) in limit_runs.iter() {
-                let cols = &self.cols[limits[start].body];
-                local.clear();
-                local.extend(cols.iter().map(|&c| acc[c]));
-                for r in &mut limits[start..end] {
-                    solve_limit(r, local);
-                }
-                for (&c, &x) in cols.iter().zip(local.iter()) {
-                    acc[c] = x;
-                }
-            }
+            sweep_runs(contact_runs, contacts, |c| c.body, &self.cols, acc, local, solve_contact);
+            sweep_runs(limit_runs, limits, |r| r.body, &self.cols, acc, local, solve_limit);
         }
         ws.mass.solve_dl(acc);
         for (v, dv) in ws.nu.iter_mut().zip(acc.iter()) {
             *v += dv;
+        }
+    }
+}
+
+/// One sweep over `runs` of `items`: each run's body columns gathered from `acc` into
+/// `local`, its items solved there in order, and the columns scattered back.
+fn sweep_runs<T>(runs: &[(usize, usize)], items: &mut [T], body: impl Fn(&T) -> usize, cols: &[Vec<usize>], acc: &mut [f64], local: &mut Vec<f64>, solve: impl Fn(&mut T, &mut [f64])) {
+    for &(start, end) in runs {
+        let cols = &cols[body(&items[start])];
+        local.clear();
+        local.extend(cols.iter().map(|&c| acc[c]));
+        for item in &mut items[start..end] {
+            solve(item, local);
+        }
+        for (&c, &x) in cols.iter().zip(local.iter()) {
+            acc[c] = x;
         }
     }
 }
