@@ -106,6 +106,28 @@ fn sim_bench_prints_json_figures() {
 }
 
 #[test]
+fn sim_bench_times_the_cpg_gait_beside_the_sine_unless_told_not_to() {
+    let out = server().args(["sim-bench", "--json", "--seconds", "0.3", "--python", "none", "--rounds", "1"]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let gait = &v["gait_anchors"];
+    let scenario = gait["scenario"].as_str().unwrap();
+    assert!(scenario.starts_with("gait-18dof-none") && scenario.contains("free18-tree-seeded-long-g0.15-s2"), "{scenario}");
+    // As long as asked for (the gait's goals last 20 s), both engines, standing.
+    assert!((gait["seconds"].as_f64().unwrap() - 0.3).abs() < 1e-6, "{gait}");
+    for o in gait["ours"].as_array().unwrap() {
+        assert!(o["sim_per_wall"]["median"].as_f64().unwrap() > 0.0 && o["fell"] == false, "{o}");
+    }
+    let out = server().args(["sim-bench", "--json", "--seconds", "0.2", "--python", "none", "--rounds", "1", "--gait", "none"]).output().unwrap();
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(v.get("gait_anchors").is_none(), "{v}");
+    let out = server().args(["sim-bench", "--seconds", "0.2", "--python", "none", "--rounds", "1", "--gait", "/nonexistent/best.json"]).output().unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--gait /nonexistent/best.json"), "{err}");
+}
+
+#[test]
 #[cfg(unix)]
 fn sim_bench_ratio_is_against_the_fastest_mujoco_anchor_without_python_in_the_loop() {
     // A stand-in for bench/compare_engines.py, run by sh: the loop anchor is the fastest
