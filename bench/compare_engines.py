@@ -144,10 +144,13 @@ def control_table(names, steps, dt):
 SPEED, MARGIN = 6.2, 0.005
 
 
-def gait_setup(urdf_text, dt, g):
-    """The benchmark's MuJoCo model in the gait's start pose on its support, robot-robot
-    contacts off, lowered onto the floor, and the actuator command table of every step
-    (the goals through the servo's rate limit, as bench/corpus_mujoco.py applies it)."""
+def gait_setup(urdf_text, dt, g, sub=1):
+    """The benchmark's MuJoCo model at step ``dt`` in the gait's start pose on its
+    support, robot-robot contacts off, lowered onto the floor, and the actuator command of
+    every MuJoCo step: each of the gait's goals held for ``sub`` steps (MuJoCo finer than
+    the gait's own step), through the AX-12A's rate limit (env-server/src/robot/servo.rs:
+    6.2 rad/s outside a 0.005 rad margin). The limit is open-loop, so the whole table is
+    known before the first step. bench/corpus_mujoco.py replays the corpus with it."""
     import mujoco
     import numpy as np
 
@@ -155,23 +158,28 @@ def gait_setup(urdf_text, dt, g):
     start = dict(g["joints"])
     names = [n for n, _ in g["joints"]][: g["driven"]]
     act = [model.joint(model.actuator_trnid[i][0]).name for i in range(model.nu)]
+    missing = set(start) - set(act)
+    if missing:
+        raise SystemExit(f"{g['name']}: joints {sorted(missing)} are not in the MuJoCo model")
     for n in act:
         data.qpos[model.jnt_qposadr[model.joint(n).id]] = start[n]
     model.geom_friction[model.geom("floor").id][0] = g["friction"]
     mujoco.mj_forward(model, data)
+    # The lowest robot point just on the floor, at rest, as our engines start.
     data.qpos[2 if g["support"] == "none" else 1] -= lowest_point(model, data)
     mujoco.mj_forward(model, data)
     col = np.array([names.index(n) if n in names else -1 for n in act])
     held = np.array([start[n] for n in act])
     goals = np.asarray(g["goals"], dtype=float)
-    table = np.empty((len(goals), model.nu))
+    table = np.empty((len(goals) * sub, model.nu))
     command = held.copy()
     step_limit = SPEED * dt
     for k in range(len(goals)):
         goal = np.where(col >= 0, goals[k][np.maximum(col, 0)], held)
-        d = goal - command
-        command = np.where(np.abs(d) > MARGIN, command + np.clip(d, -step_limit, step_limit), command)
-        table[k] = command
+        for s in range(sub):
+            d = goal - command
+            command = np.where(np.abs(d) > MARGIN, command + np.clip(d, -step_limit, step_limit), command)
+            table[k * sub + s] = command
     return model, data, table
 
 

@@ -30,6 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "python-client")
 
 import numpy as np  # noqa: E402
 
+from cpggym.bench import _compute  # noqa: E402
 from cpggym.client import Connection, f32_bin  # noqa: E402
 from cpggym.server import EmbeddedServer, find_server  # noqa: E402
 
@@ -67,19 +68,15 @@ def step_many_rate(threads: int, envs: int, steps: int = 480) -> tuple:
             acts = [f32_bin(np.zeros(n, dtype=np.float32)) for _ in hs]
             request = {"cmd": "step_many", "envs": hs, "actions": acts, "dtype": "float32", "autoreset": True}
             conn.request(request)
-            c0, t0 = compute_seconds(conn), time.perf_counter()
+            c0, t0 = _compute(conn), time.perf_counter()
             for _ in range(rounds):
                 conn.request(request)
             wall = time.perf_counter() - t0
-            return envs * rounds / wall, envs * rounds / (compute_seconds(conn) - c0)
+            return envs * rounds / wall, envs * rounds / (_compute(conn) - c0)
         finally:
             conn.close()
     finally:
         srv.stop()
-
-
-def compute_seconds(conn) -> float:
-    return float(conn.request({"cmd": "stats"})["session"]["compute_seconds"])
 
 
 def spread(xs):
