@@ -7,7 +7,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 ./scripts/setup.sh >/dev/null
 source scripts/env.sh
-"$CPGGYM_VENV/bin/uv" pip install -q --python "$PY" mujoco pybullet
+"$CPGGYM_VENV/bin/uv" pip install -q --python "$PY" mujoco==4.0.1 pybullet  # the pin of cpggym[mujoco]
 BIN="$CARGO_TARGET_DIR/release"
 OUT="${BENCH_OUT:-runs/bench}"
 rm -rf "$OUT" && mkdir -p "$OUT"

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Builds the Rust workspace (release) and installs the Python client with its [sb3],
-# [compare] and [test] extras (the last brings [zoo], RL Zoo, for tests/test_zoo.py; and those
-# of $CPGGYM_EXTRAS) into a virtualenv, editable.
+# [compare] and [test] extras (the last brings [zoo], RL Zoo, for tests/test_zoo.py, and
+# [mujoco] for the MuJoCo tests; and those of $CPGGYM_EXTRAS) into a virtualenv, editable.
 # Idempotent: a warm run takes seconds.
 set -euo pipefail
 cd "$(dirname "$0")/.."

@@ -9,6 +9,7 @@ pub mod fidelity;
 pub mod ga;
 pub mod gaitdata;
 pub mod preevolve;
+pub mod python;
 pub mod remote;
 pub mod replay;
 pub mod robust;

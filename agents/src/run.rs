@@ -6,9 +6,9 @@
 use crate::evaluate::{Evaluator, InProcess, WorldEvaluator};
 use crate::remote::{BudgetSpent, RemoteConfig, Servers};
 use crate::ga::{GaConfig, GaState, GenerationStats};
-use crate::robust::Robust;
+use crate::robust::mujoco::Mujoco;
+use crate::robust::{Robust, RobustEngine};
 use anyhow::{bail, Context, Result};
-use cpggym_env::robot::Engine;
 use cpggym_env::{EnvConfig, Mode};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -67,9 +67,17 @@ impl RunConfig {
         self.remote.validate()?;
         self.env_config()?;
         for &e in &self.ga.robust.engines {
-            let mut env = self.env.clone();
-            env.insert("sim.engine".into(), toml::Value::try_from(e)?);
-            self.env_config_with(&env).with_context(|| format!("ga.robust.engines: in engine {}", engine_name(e)))?;
+            let context = || format!("ga.robust.engines: in engine {}", e.name());
+            match e.ours() {
+                Some(ours) => {
+                    let mut env = self.env.clone();
+                    env.insert("sim.engine".into(), toml::Value::try_from(ours)?);
+                    self.env_config_with(&env).with_context(context)?;
+                }
+                None => {
+                    cpggym_env::fidelity::corpus::mujoco_support(&self.env_config()?).map_err(|m| anyhow::anyhow!("{m}")).with_context(context)?;
+                }
+            }
         }
         Ok(())
     }
@@ -78,18 +86,27 @@ impl RunConfig {
     /// each engine of `[ga.robust]` (the env's own when it lists none), over its worlds.
     pub fn evaluator(&self) -> Result<Box<dyn Evaluator>> {
         let robust = &self.ga.robust;
-        let engines: Vec<Option<Engine>> = if robust.engines.is_empty() { vec![None] } else { robust.engines.iter().copied().map(Some).collect() };
+        let engines: Vec<Option<RobustEngine>> = if robust.engines.is_empty() { vec![None] } else { robust.engines.iter().copied().map(Some).collect() };
         let mut evaluators: Vec<Box<dyn WorldEvaluator>> = Vec::new();
         for engine in engines {
             // Only a robust run's engine is worth naming: an empty context would print as a
             // bare ": " before the error.
             let context = |r: anyhow::Error| match engine {
-                Some(e) => r.context(format!("ga.robust.engines: in engine {}", engine_name(e))),
+                Some(e) => r.context(format!("ga.robust.engines: in engine {}", e.name())),
                 None => r,
             };
             let mut env = self.env.clone();
-            if let Some(e) = engine {
-                env.insert("sim.engine".into(), toml::Value::try_from(e)?);
+            match engine.map(|e| e.ours()) {
+                Some(Some(e)) => {
+                    env.insert("sim.engine".into(), toml::Value::try_from(e)?);
+                }
+                Some(None) => {
+                    // MuJoCo runs here, through Python, whether or not the others are remote.
+                    let cfg = self.env_config_with(&env).map_err(context)?;
+                    evaluators.push(Box::new(Mujoco::new(cfg, crate::python::interpreter(), self.threads).map_err(context)?));
+                    continue;
+                }
+                None => {}
             }
             if self.endpoints.is_empty() && self.remote.endpoints_file.is_none() {
                 let cfg = self.env_config_with(&env).map_err(context)?;
@@ -103,14 +120,6 @@ impl RunConfig {
             }
         }
         Ok(Box::new(Robust::new(evaluators, robust.seeds(self.ga.eval_seed), robust.score)?))
-    }
-}
-
-/// An engine as the config files spell it.
-fn engine_name(e: Engine) -> &'static str {
-    match e {
-        Engine::Rapier => "rapier",
-        Engine::Tree => "tree",
     }
 }
 
@@ -141,7 +150,7 @@ pub struct BestGenome {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct WorldFitness {
     /// The engine.
-    pub engine: Engine,
+    pub engine: RobustEngine,
     /// The reset seed, which names the world.
     pub seed: u64,
     /// The world's physical parameters.
@@ -306,15 +315,25 @@ impl Run {
         if *robust == crate::robust::RobustConfig::default() {
             return Ok(Vec::new());
         }
-        let engines = if robust.engines.is_empty() { vec![env_cfg.sim.engine] } else { robust.engines.clone() };
+        let engines = if robust.engines.is_empty() { vec![env_cfg.sim.engine.into()] } else { robust.engines.clone() };
         let seeds = robust.seeds(self.cfg.ga.eval_seed);
         let mut out = Vec::new();
         for engine in engines {
             let mut cfg = env_cfg.clone();
-            cfg.sim.engine = engine;
-            let eval = InProcess::new(cfg, self.cfg.ga.eval_seed, self.cfg.threads)?;
-            for ((r, world), &seed) in eval.episodes(genome, &seeds)?.into_iter().zip(&seeds) {
-                out.push(WorldFitness { engine, seed, world, fitness: r.reward, fell: r.info.fell });
+            match engine.ours() {
+                Some(ours) => {
+                    cfg.sim.engine = ours;
+                    let eval = InProcess::new(cfg, self.cfg.ga.eval_seed, self.cfg.threads)?;
+                    for ((r, world), &seed) in eval.episodes(genome, &seeds)?.into_iter().zip(&seeds) {
+                        out.push(WorldFitness { engine, seed, world, fitness: r.reward, fell: r.info.fell });
+                    }
+                }
+                None => {
+                    let eval = Mujoco::new(cfg, crate::python::interpreter(), self.cfg.threads)?;
+                    for (e, &seed) in eval.episodes(&[genome.to_vec()], &seeds)?.into_iter().zip(&seeds) {
+                        out.push(WorldFitness { engine, seed, world: e.world, fitness: e.fitness, fell: e.outcome.fell });
+                    }
+                }
             }
         }
         Ok(out)

@@ -2,7 +2,7 @@
 
 use anyhow::{Context, Result};
 use cpggym_agents::ga::GaConfig;
-use cpggym_agents::robust::Score;
+use cpggym_agents::robust::{RobustEngine, Score};
 use cpggym_agents::run::RunConfig;
 use cpggym_env::robot::Engine;
 use std::path::{Path, PathBuf};
@@ -58,7 +58,7 @@ pub struct Overrides {
     pub seed_genome: Vec<PathBuf>,
     /// Score every genome in each of these engines (`ga.robust.engines`, comma-separated).
     #[arg(long, value_enum, value_delimiter = ',', hide_possible_values = true)]
-    pub robust_engines: Vec<Engine>,
+    pub robust_engines: Vec<RobustEngine>,
     /// Worlds (reset seeds) per engine (`ga.robust.worlds`).
     #[arg(long)]
     pub robust_worlds: Option<usize>,

@@ -25,33 +25,11 @@ impl Drop for Follower {
     }
 }
 
-/// The Python to run `cpggym.ray` with: `$CPGGYM_PYTHON`; else the `python` of the
-/// virtualenv this binary was started from (the set-up script links it there), or of
-/// `$CPGGYM_VENV`; else `python3` from PATH.
-fn python() -> PathBuf {
-    if let Some(p) = std::env::var_os("CPGGYM_PYTHON").filter(|p| !p.is_empty()) {
-        return PathBuf::from(p);
-    }
-    let mut dirs: Vec<PathBuf> = Vec::new();
-    // argv[0], not current_exe: the latter resolves the venv's link to the target folder.
-    if let Some(arg0) = std::env::args_os().next().map(PathBuf::from) {
-        if arg0.components().count() > 1 {
-            if let Some(d) = arg0.parent() {
-                dirs.push(d.to_path_buf());
-            }
-        }
-    }
-    if let Some(v) = std::env::var_os("CPGGYM_VENV") {
-        dirs.push(Path::new(&v).join("bin"));
-    }
-    dirs.into_iter().map(|d| d.join("python")).find(|p| p.is_file()).unwrap_or_else(|| PathBuf::from("python3"))
-}
-
 /// Starts following the servers of the cluster at `address` into `endpoints_file`, waits
 /// (up to `wait`) for the first list, and sets `remote` to read that file with the
 /// servers' token. The returned follower must live as long as the run.
 pub fn follow(address: &str, endpoints_file: &Path, remote: &mut RemoteConfig, wait: Duration) -> Result<Follower> {
-    let py = python();
+    let py = cpggym_agents::python::interpreter();
     let token_dir = std::env::temp_dir().join(format!("cpggym-ga-ray-{}", std::process::id()));
     std::fs::create_dir_all(&token_dir).with_context(|| format!("creating {}", token_dir.display()))?;
     let token_file = token_dir.join("token");

@@ -12,6 +12,49 @@ use serde::{Deserialize, Serialize};
 /// Most worlds per engine: each is a whole episode per genome and generation.
 pub const MAX_WORLDS: usize = 64;
 
+/// An engine robust scoring runs a genome in: one of the environment's own, or MuJoCo,
+/// which replays the genome's goals through Python ([`super::mujoco`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum RobustEngine {
+    /// rapier3d (`sim.engine = "rapier"`).
+    Rapier,
+    /// cpggym's tree (`sim.engine = "tree"`).
+    Tree,
+    /// MuJoCo through `bench/corpus_mujoco.py`, with the contact options the fidelity
+    /// suite chose; needs a Python with `mujoco` (`$CPGGYM_PYTHON`).
+    Mujoco,
+}
+
+impl RobustEngine {
+    /// The environment's engine, or `None` for MuJoCo.
+    pub fn ours(self) -> Option<Engine> {
+        match self {
+            RobustEngine::Rapier => Some(Engine::Rapier),
+            RobustEngine::Tree => Some(Engine::Tree),
+            RobustEngine::Mujoco => None,
+        }
+    }
+
+    /// The name configs spell it with.
+    pub fn name(self) -> &'static str {
+        match self {
+            RobustEngine::Rapier => "rapier",
+            RobustEngine::Tree => "tree",
+            RobustEngine::Mujoco => "mujoco",
+        }
+    }
+}
+
+impl From<Engine> for RobustEngine {
+    fn from(e: Engine) -> Self {
+        match e {
+            Engine::Rapier => RobustEngine::Rapier,
+            Engine::Tree => RobustEngine::Tree,
+        }
+    }
+}
+
 /// How a genome's fitnesses over its worlds become one score.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
@@ -78,8 +121,9 @@ impl Score {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RobustConfig {
-    /// Engines every genome runs in; empty means the env config's own. Default empty.
-    pub engines: Vec<Engine>,
+    /// Engines every genome runs in (`tree`, `rapier`, `mujoco`); empty means the env
+    /// config's own. Default empty.
+    pub engines: Vec<RobustEngine>,
     /// Worlds (reset seeds) per engine, 1..=64. Default 1: the evaluation seed alone.
     /// More worlds only differ where the env randomises (`[env.randomise]`) or has reset
     /// noise.

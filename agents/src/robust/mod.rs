@@ -7,8 +7,9 @@
 //! whatever the engine). With one engine and one world the score is the plain fitness.
 
 pub mod config;
+pub mod mujoco;
 
-pub use config::{RobustConfig, Score, MAX_WORLDS};
+pub use config::{RobustConfig, RobustEngine, Score, MAX_WORLDS};
 
 use crate::evaluate::{Evaluator, WorldEvaluator};
 use crate::ga::Evaluation;
@@ -70,7 +71,6 @@ impl Evaluator for Robust {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use cpggym_env::robot::Engine;
 
     /// A stand-in whose fitness is a function of the genome's first gene and the seed.
     struct Table(fn(f64, u64) -> f64);
@@ -138,7 +138,7 @@ mod tests {
         let bad = [
             (RobustConfig { worlds: 0, ..RobustConfig::default() }, "ga.robust.worlds"),
             (RobustConfig { worlds: 65, ..RobustConfig::default() }, "ga.robust.worlds"),
-            (RobustConfig { engines: vec![Engine::Tree, Engine::Tree], ..RobustConfig::default() }, "ga.robust.engines"),
+            (RobustConfig { engines: vec![RobustEngine::Tree, RobustEngine::Tree], ..RobustConfig::default() }, "ga.robust.engines"),
             (RobustConfig { score: Score::Quantile(-0.1), ..RobustConfig::default() }, "ga.robust.score"),
             (RobustConfig { score: Score::Quantile(f64::NAN), ..RobustConfig::default() }, "ga.robust.score"),
         ];
@@ -146,7 +146,7 @@ mod tests {
             assert_eq!(cfg.validate().unwrap_err().key, key);
         }
         let toml_cfg: RobustConfig = toml::from_str("engines = [\"tree\", \"rapier\"]\nworlds = 4\nscore = { quantile = 0.25 }\n").unwrap();
-        assert_eq!(toml_cfg, RobustConfig { engines: vec![Engine::Tree, Engine::Rapier], worlds: 4, score: Score::Quantile(0.25) });
+        assert_eq!(toml_cfg, RobustConfig { engines: vec![RobustEngine::Tree, RobustEngine::Rapier], worlds: 4, score: Score::Quantile(0.25) });
         assert_eq!(toml::from_str::<RobustConfig>("score = \"min\"\n").unwrap().score, Score::Min);
     }
 }

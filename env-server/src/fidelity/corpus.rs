@@ -13,7 +13,7 @@
 
 use super::mujoco::run_script;
 use super::{FidelityError, SuiteEngine};
-use crate::env::{Env, EnvConfig, Mode};
+use crate::env::{Env, EnvConfig, EpisodeSummary, Mode};
 use crate::robot::engine::ContactParams;
 use crate::robot::support::Support;
 use crate::robot::Engine;
@@ -86,6 +86,14 @@ fn replay_config(mut cfg: EnvConfig, genome: &[f64]) -> EnvConfig {
     cfg.base_genome = genome.iter().map(|&g| g as f32 as f64).collect();
     cfg.control_hz = 1.0 / cfg.sim.dt as f64;
     cfg
+}
+
+impl Gait {
+    /// The gait of `genome` in the gait-mode (or cpg-mode) environment `cfg`, replayed as
+    /// [`replay`] and [`goals`] run it: the genome as the base network, no modulation.
+    pub fn new(name: impl Into<String>, cfg: EnvConfig, genome: &[f64]) -> Self {
+        Self { name: name.into(), cfg: replay_config(cfg, genome), genome: genome.to_vec() }
+    }
 }
 
 /// Reads one recorded best (a `best.json` of `cpggym-ga`) as a gait called `name`.
@@ -215,21 +223,44 @@ pub fn replay(gait: &Gait, engine: Engine, contact: &ContactParams, steps: usize
     }
 }
 
-/// The goals a gait commands over its whole episode. They do not depend on how the
-/// robot moves (the CPG has no feedback, and a goal is only clamped to its joint's
-/// range), so they are read from the tree with the torso held fixed: a run that cannot
-/// fall and end early.
+/// The support MuJoCo models a config's with (`none` or `arm`), or why MuJoCo cannot
+/// replay it: another support, or a randomised world beyond its ground friction (the
+/// only part of a world MuJoCo is given; anything else would run a world other than
+/// ours).
+pub fn mujoco_support(cfg: &EnvConfig) -> Result<&'static str, String> {
+    let r = &cfg.randomise;
+    let unmodelled = [
+        ("contact_stiffness_scale", r.contact_stiffness_scale.is_some()),
+        ("contact_damping_scale", r.contact_damping_scale.is_some()),
+        ("mass_scale", r.mass_scale.is_some()),
+        ("servo_stiffness_scale", r.servo_stiffness_scale.is_some()),
+        ("torque_limit_scale", r.torque_limit_scale.is_some()),
+        ("backlash", r.backlash.is_some()),
+        ("latency_steps", r.latency_steps.is_some()),
+    ];
+    if let Some((key, _)) = unmodelled.iter().find(|(_, on)| *on) {
+        return Err(format!("randomise.{key} has no MuJoCo model (only randomise.friction has)"));
+    }
+    match cfg.sim.support {
+        Support::None => Ok("none"),
+        Support::Arm => Ok("arm"),
+        other => Err(format!("support {other:?} has no MuJoCo model")),
+    }
+}
+
+/// The goals a gait commands over its whole episode, in the world of reset seed 0 (the
+/// one our engines replay it in: [`replay`]). See [`goals_in`].
 pub fn goals(gait: &Gait) -> Result<Goals, FidelityError> {
-    let support = match gait.cfg.sim.support {
-        Support::None => "none",
-        Support::Arm => "arm",
-        other => {
-            return Err(corpus_error(format!(
-                "{}: support {other:?} has no MuJoCo model",
-                gait.name
-            )))
-        }
-    };
+    goals_in(gait, 0)
+}
+
+/// The goals a gait commands over its whole episode from reset `seed`. They do not
+/// depend on how the robot moves (the CPG has no feedback, and a goal is only clamped
+/// to its joint's range), so they are read from the tree with the torso held fixed: a
+/// run that cannot fall and end early. The ground friction is that of the seed's world
+/// (see [`mujoco_support`] for what MuJoCo cannot replay).
+pub fn goals_in(gait: &Gait, seed: u64) -> Result<Goals, FidelityError> {
+    let support = mujoco_support(&gait.cfg).map_err(|e| corpus_error(format!("{}: {e}", gait.name)))?;
     let mut cfg = gait.cfg.clone();
     cfg.sim.engine = Engine::Tree;
     cfg.sim.support = Support::Fixed;
@@ -237,7 +268,8 @@ pub fn goals(gait: &Gait) -> Result<Goals, FidelityError> {
         corpus_error(format!("{}: recording its goals: {e}", gait.name))
     };
     let mut env = Env::new(cfg.clone()).map_err(|e| fail(&e))?;
-    env.reset(Some(0)).map_err(|e| fail(&e))?;
+    env.reset(Some(seed)).map_err(|e| fail(&e))?;
+    let friction = env.world().friction;
     let names = env.joint_names();
     let (model, neutral, driven) = (env.model(), env.neutral_pose(), env.controlled());
     let mut q = vec![0.0f32; names.len()];
@@ -263,7 +295,7 @@ pub fn goals(gait: &Gait) -> Result<Goals, FidelityError> {
         dt: cfg.sim.dt as f64,
         seconds: cfg.episode_seconds,
         support,
-        friction: cfg.sim.friction as f64,
+        friction,
         fall_height_fraction: cfg.fall_height_fraction,
         fall_tilt_deg: cfg.fall_tilt_deg,
         joints,
@@ -371,7 +403,33 @@ pub struct CorpusReport {
 /// What the MuJoCo script answers: one outcome per gait, in order.
 #[derive(Debug, Deserialize)]
 struct MujocoAnswer {
-    outcomes: Vec<Outcome>,
+    outcomes: Vec<MujocoOutcome>,
+}
+
+/// A gait's outcome in MuJoCo, with its episode summary.
+#[derive(Debug, Deserialize)]
+struct MujocoOutcome {
+    #[serde(flatten)]
+    outcome: Outcome,
+    summary: EpisodeSummary,
+}
+
+/// Replays recorded goals in MuJoCo through `python` (`bench/corpus_mujoco.py`): each
+/// gait's outcome, and its episode summary as our environment would have accumulated
+/// it, in order. One Python process for all of them.
+pub fn replay_mujoco(python: &str, goals: &[Goals]) -> Result<Vec<(Outcome, EpisodeSummary)>, FidelityError> {
+    let request = serde_json::json!({ "urdf": super::mujoco::urdf(), "gaits": goals });
+    let out = run_script(python, &script(), &request)?;
+    let answer: MujocoAnswer = serde_json::from_slice(&out)
+        .map_err(|e| FidelityError::Mujoco(format!("reading the corpus script's JSON: {e}")))?;
+    if answer.outcomes.len() != goals.len() {
+        return Err(FidelityError::Mujoco(format!(
+            "answered {} outcomes for {} gaits",
+            answer.outcomes.len(),
+            goals.len()
+        )));
+    }
+    Ok(answer.outcomes.into_iter().map(|o| (o.outcome, o.summary)).collect())
 }
 
 /// The script that replays goals in MuJoCo.
@@ -429,28 +487,14 @@ pub fn run(
         }
     }
     if engines.contains(&SuiteEngine::Mujoco) {
-        {
-            {
-                let request = serde_json::json!({ "urdf": super::mujoco::urdf(), "gaits": all_goals });
-                match run_script(python, &script(), &request).and_then(|out| {
-                    serde_json::from_slice::<MujocoAnswer>(&out).map_err(|e| {
-                        FidelityError::Mujoco(format!("reading the corpus script's JSON: {e}"))
-                    })
-                }) {
-                    Ok(answer) if answer.outcomes.len() == results.len() => {
-                        for (res, o) in results.iter_mut().zip(answer.outcomes) {
-                            res.outcomes.push((SuiteEngine::Mujoco, o));
-                        }
-                        ran.push(SuiteEngine::Mujoco);
-                    }
-                    Ok(answer) => notes.push(format!(
-                        "corpus: mujoco: answered {} outcomes for {} gaits",
-                        answer.outcomes.len(),
-                        results.len()
-                    )),
-                    Err(e) => notes.push(format!("corpus: mujoco: not run: {e}")),
+        match replay_mujoco(python, &all_goals) {
+            Ok(outcomes) => {
+                for (res, (o, _)) in results.iter_mut().zip(outcomes) {
+                    res.outcomes.push((SuiteEngine::Mujoco, o));
                 }
+                ran.push(SuiteEngine::Mujoco);
             }
+            Err(e) => notes.push(format!("corpus: mujoco: not run: {e}")),
         }
     }
     Ok(CorpusReport {
