@@ -33,7 +33,9 @@ Python loop: that is how this script once timed MuJoCo, and it halved MuJoCo's f
 import argparse
 import json
 import math
+import os
 import sys
+import tempfile
 import time
 import xml.etree.ElementTree as ET
 
@@ -126,9 +128,11 @@ def mujoco_model(urdf_text, dt, height=0.289, floor="5 5 0.1", locked=None, self
     urdf_text = urdf_text.replace("<robot name=\"bioloid_typea\">",
                                   "<robot name=\"bioloid_typea\"><mujoco><compiler discardvisual=\"false\" fusestatic=\"false\" balanceinertia=\"true\"/></mujoco>")
     m = mujoco.MjModel.from_xml_string(urdf_text)  # only to be saved as MJCF below: never stepped
-    path = "/tmp/cpggym_bioloid_mj.xml"
-    mujoco.mj_saveLastXML(path, m)
-    tree = ET.parse(path)
+    # A file of this call's own: the GA runs several of these scripts at once.
+    with tempfile.TemporaryDirectory(prefix="cpggym_mj_") as d:
+        path = os.path.join(d, "bioloid.xml")
+        mujoco.mj_saveLastXML(path, m)
+        tree = ET.parse(path)
     root = tree.getroot()
     wb = root.find("worldbody")
     torso = wb.find("body")
