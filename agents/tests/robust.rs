@@ -3,9 +3,8 @@
 //! servers' evaluation equals this process's.
 
 use cpggym_agents::evaluate::InProcess;
-use cpggym_agents::robust::{RobustConfig, Score};
+use cpggym_agents::robust::{RobustConfig, RobustEngine, Score};
 use cpggym_agents::run::{Run, RunConfig};
-use cpggym_env::robot::Engine;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -23,7 +22,7 @@ fn config(score: Score) -> RunConfig {
     cfg.ga.population = 4;
     cfg.ga.generations = 2;
     cfg.ga.eval_seed = 3;
-    cfg.ga.robust = RobustConfig { engines: vec![Engine::Tree, Engine::Rapier], worlds: 3, score };
+    cfg.ga.robust = RobustConfig { engines: vec![RobustEngine::Tree, RobustEngine::Rapier], worlds: 3, score };
     cfg
 }
 
@@ -43,7 +42,7 @@ fn the_robust_score_is_the_min_or_quantile_of_the_single_world_fitnesses() {
             let mut single = Vec::new();
             for &engine in &cfg.ga.robust.engines {
                 let mut env = cfg.env_config().unwrap();
-                env.sim.engine = engine;
+                env.sim.engine = engine.ours().unwrap();
                 let one = InProcess::new(env, cfg.ga.eval_seed, 1).unwrap();
                 single.extend(seeds.iter().map(|&s| one.evaluate_at(genome, s).unwrap().reward));
             }
