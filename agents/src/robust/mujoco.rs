@@ -56,18 +56,14 @@ impl Mujoco {
     /// [`WorldEvaluator::evaluate_worlds`]).
     pub fn episodes(&self, genomes: &[Vec<f64>], seeds: &[u64]) -> Result<Vec<Episode>> {
         let jobs: Vec<(usize, u64)> = (0..genomes.len()).flat_map(|i| seeds.iter().map(move |&s| (i, s))).collect();
-        let recorded: Vec<(Goals, EpisodeWorld)> = self.pool.install(|| {
+        let goals: Vec<Goals> = self.pool.install(|| {
             jobs.par_iter()
-                .map(|&(i, seed)| -> Result<(Goals, EpisodeWorld)> {
+                .map(|&(i, seed)| {
                     let gait = Gait::new(format!("genome {i} seed {seed}"), self.cfg.clone(), &genomes[i]);
-                    let goals = corpus::goals_in(&gait, seed)?;
-                    let mut env = Env::new(self.cfg.clone())?;
-                    env.reset(Some(seed))?;
-                    Ok((goals, *env.world()))
+                    corpus::goals_in(&gait, seed)
                 })
-                .collect::<Result<_>>()
+                .collect::<Result<_, _>>()
         })?;
-        let goals: Vec<Goals> = recorded.iter().map(|(g, _)| g.clone()).collect();
         // One Python process per core, each with its share of the gaits: MuJoCo's replay
         // is the costly part, and each gait's result is its own whatever process runs it.
         let per = goals.len().div_ceil(self.processes).max(1);
@@ -80,17 +76,17 @@ impl Mujoco {
             handles.into_iter().map(|h| h.join().unwrap_or_else(|_| Err(anyhow!("a MuJoCo replay thread panicked")))).collect()
         });
         let mut out = Vec::with_capacity(jobs.len());
-        let mut rec = recorded.into_iter();
+        let mut rec = goals.iter();
         for answer in answers {
             for (outcome, summary) in answer.context("replaying in MuJoCo")? {
-                let (goals, world) = rec.next().ok_or_else(|| anyhow!("MuJoCo answered more gaits than were asked"))?;
+                let goals = rec.next().ok_or_else(|| anyhow!("MuJoCo answered more gaits than were asked"))?;
                 let mut fitness = self.cfg.fitness.evaluate(&summary, &self.cfg.gait_weights);
                 // The network left the finite numbers before the episode's end: scored as
                 // our environment scores such an episode, at most 0.
                 if goals.seconds + 0.5 * goals.dt < self.cfg.episode_seconds {
                     fitness = fitness.min(0.0);
                 }
-                out.push(Episode { outcome, summary, fitness, world });
+                out.push(Episode { outcome, summary, fitness, world: goals.world });
             }
         }
         if out.len() != jobs.len() {
@@ -157,6 +153,7 @@ mod tests {
             let mut env = Env::new(cfg.clone()).unwrap();
             env.reset(Some(s)).unwrap();
             assert_eq!(*f, env.world().friction, "seed {s}");
+            assert_eq!(corpus::goals_in(&gait, s).unwrap().world, *env.world(), "seed {s}: the world the goals carry");
             assert!((0.7..=1.3).contains(f));
         }
         assert!(frictions[0] != frictions[1], "the worlds differ");

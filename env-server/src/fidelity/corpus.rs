@@ -13,7 +13,7 @@
 
 use super::mujoco::run_script;
 use super::{FidelityError, SuiteEngine};
-use crate::env::{Env, EnvConfig, EpisodeSummary, Mode};
+use crate::env::{Env, EnvConfig, EpisodeSummary, EpisodeWorld, Mode, Randomisation};
 use crate::robot::engine::ContactParams;
 use crate::robot::support::Support;
 use crate::robot::Engine;
@@ -177,8 +177,12 @@ pub struct Goals {
     pub seconds: f64,
     /// `none` or `arm`: the supports MuJoCo can model.
     pub support: &'static str,
-    /// Ground friction.
+    /// Ground friction (the world's).
     pub friction: f64,
+    /// The world the goals were recorded in (the reset seed's); MuJoCo is given only its
+    /// friction, above.
+    #[serde(skip)]
+    pub world: EpisodeWorld,
     /// Fall rule: torso below this fraction of its start height…
     pub fall_height_fraction: f64,
     /// …or tilted past this (deg).
@@ -228,18 +232,15 @@ pub fn replay(gait: &Gait, engine: Engine, contact: &ContactParams, steps: usize
 /// only part of a world MuJoCo is given; anything else would run a world other than
 /// ours).
 pub fn mujoco_support(cfg: &EnvConfig) -> Result<&'static str, String> {
-    let r = &cfg.randomise;
-    let unmodelled = [
-        ("contact_stiffness_scale", r.contact_stiffness_scale.is_some()),
-        ("contact_damping_scale", r.contact_damping_scale.is_some()),
-        ("mass_scale", r.mass_scale.is_some()),
-        ("servo_stiffness_scale", r.servo_stiffness_scale.is_some()),
-        ("torque_limit_scale", r.torque_limit_scale.is_some()),
-        ("backlash", r.backlash.is_some()),
-        ("latency_steps", r.latency_steps.is_some()),
-    ];
-    if let Some((key, _)) = unmodelled.iter().find(|(_, on)| *on) {
-        return Err(format!("randomise.{key} has no MuJoCo model (only randomise.friction has)"));
+    // Every range but friction's, read from what serialises (an unset range does not), so
+    // that a range added to `Randomisation` is refused here until MuJoCo models it.
+    let rest = Randomisation { friction: None, ..cfg.randomise.clone() };
+    if rest != Randomisation::default() {
+        let keys = match toml::Value::try_from(&rest) {
+            Ok(toml::Value::Table(t)) => t.keys().map(|k| format!("randomise.{k}")).collect::<Vec<_>>().join(", "),
+            _ => "randomise".to_string(),
+        };
+        return Err(format!("{keys}: no MuJoCo model (only randomise.friction has)"));
     }
     match cfg.sim.support {
         Support::None => Ok("none"),
@@ -269,7 +270,7 @@ pub fn goals_in(gait: &Gait, seed: u64) -> Result<Goals, FidelityError> {
     };
     let mut env = Env::new(cfg.clone()).map_err(|e| fail(&e))?;
     env.reset(Some(seed)).map_err(|e| fail(&e))?;
-    let friction = env.world().friction;
+    let world = *env.world();
     let names = env.joint_names();
     let (model, neutral, driven) = (env.model(), env.neutral_pose(), env.controlled());
     let mut q = vec![0.0f32; names.len()];
@@ -295,7 +296,8 @@ pub fn goals_in(gait: &Gait, seed: u64) -> Result<Goals, FidelityError> {
         dt: cfg.sim.dt as f64,
         seconds: cfg.episode_seconds,
         support,
-        friction,
+        friction: world.friction,
+        world,
         fall_height_fraction: cfg.fall_height_fraction,
         fall_tilt_deg: cfg.fall_tilt_deg,
         joints,
