@@ -236,7 +236,10 @@ def gait_setup(urdf_text, dt, g, sub=1, settings=None):
         raise SystemExit(f"{g['name']}: joints {sorted(missing)} are not in the MuJoCo model")
     for n in act:
         data.qpos[model.jnt_qposadr[model.joint(n).id]] = start[n]
-    model.geom_friction[model.geom("floor").id][0] = g["friction"]
+    # MuJoCo gives a pair of geoms the larger of their frictions: the floor's alone would
+    # leave the robot's default 1 in charge of every world below 1. Ours give both sides
+    # the world's friction, so MuJoCo gets it on both.
+    model.geom_friction[:, 0] = g["friction"]
     mujoco.mj_forward(model, data)
     # The lowest robot point just on the floor, at rest, as our engines start.
     data.qpos[2 if g["support"] == "none" else 1] -= lowest_point(model, data)

@@ -90,3 +90,20 @@ def test_mujoco_missing_is_a_clear_error(tmp_path):
     r, _ = evolve(tmp_path, "d", "--set", "randomise.mass_scale=[0.9,1.1]")
     assert r.returncode != 0
     assert "ga.robust.engines" in r.stderr and "randomise.mass_scale" in r.stderr, r.stderr
+
+
+@pytest.mark.parametrize("friction", [0.4, 1.0, 1.3])
+def test_the_floor_contacts_get_the_worlds_friction(friction):
+    # MuJoCo takes the larger friction of a pair: a world below the robot's own default
+    # of 1 must reach the contacts too, not only the floor geom.
+    model, _ = ce.mujoco_model(URDF.read_text(), 0.001)
+    names = [model.joint(model.actuator_trnid[i][0]).name for i in range(model.nu)]
+    stand = [ce.stand_angle(n) for n in names]
+    gait = {"name": "stand", "support": "none", "joints": [[n, a] for n, a in zip(names, stand)], "driven": len(names),
+            "friction": friction, "goals": [stand] * 4, "dt": 0.005}
+    model2, data2, table = ce.gait_setup(URDF.read_text(), corpus_mujoco.DT, gait, 5)
+    for row in table:
+        data2.ctrl[:] = row
+        mujoco.mj_step(model2, data2)
+    assert data2.ncon > 0
+    assert [float(f) for f in data2.contact.friction[: data2.ncon, 0]] == pytest.approx([friction] * data2.ncon)
