@@ -18,6 +18,8 @@ import math
 import os
 import sys
 
+import numpy as np
+
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 try:
@@ -69,6 +71,12 @@ def run_box(b):
     """The box's trajectory, one sample per suite step from the start state."""
     model = box_model(b)
     data = mujoco.MjData(model)
+    spin = b.get("spin", 0.0)
+    if spin:
+        # A free joint's angular velocity is in the body's frame: the world's z, turned in.
+        r = np.zeros(9)
+        mujoco.mju_quat2Mat(r, data.qpos[3:7])
+        data.qvel[3:6] = r[6:9] * spin
     mujoco.mj_forward(model, data)
     out = [free_sample(data)]
     sub = substeps(b["dt"])

@@ -2,6 +2,7 @@
 //! need from the moment the world is built. Counted by a global allocator, so this test
 //! lives in a binary of its own.
 
+use cpggym_env::robot::engine::contact::TreeFriction;
 use cpggym_env::robot::{Engine, Robot, RobotModel, SimConfig, SimRobot, Support};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -69,12 +70,15 @@ fn a_tree_step_allocates_nothing_in_any_support() {
     let model = Arc::new(RobotModel::bioloid().expect("model"));
     let neutral: Vec<f32> = model.joints.iter().map(|j| j.stand).collect();
     let all: Vec<usize> = (0..18).collect();
-    for support in [Support::None, Support::Rods4, Support::Rods2, Support::Arm, Support::Fixed] {
-        let cfg = SimConfig { engine: Engine::Tree, support, ..Default::default() };
-        let mut robot = SimRobot::new(model.clone(), cfg, &all, &neutral).expect("robot");
-        let mut goals = vec![0.0f32; robot.num_joints()];
-        let n = allocations_in(|| drive(&mut robot, &mut goals, 1500));
-        assert_eq!(n, 0, "{support:?}: {n} allocations in 1500 steps");
+    for friction in [TreeFriction::Points, TreeFriction::Patch] {
+        for support in [Support::None, Support::Rods4, Support::Rods2, Support::Arm, Support::Fixed] {
+            let mut cfg = SimConfig { engine: Engine::Tree, support, ..Default::default() };
+            cfg.contact.tree.friction = friction;
+            let mut robot = SimRobot::new(model.clone(), cfg, &all, &neutral).expect("robot");
+            let mut goals = vec![0.0f32; robot.num_joints()];
+            let n = allocations_in(|| drive(&mut robot, &mut goals, 1500));
+            assert_eq!(n, 0, "{support:?}, {friction:?}: {n} allocations in 1500 steps");
+        }
     }
 }
 

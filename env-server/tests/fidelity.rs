@@ -2,6 +2,7 @@
 //! seconds), each asserted as the physics we want to keep.
 
 use cpggym_env::fidelity::{self, Case, SuiteEngine};
+use cpggym_env::robot::engine::contact::TreeFriction;
 use cpggym_env::robot::Engine;
 use std::process::Command;
 
@@ -50,6 +51,27 @@ fn tree_cases_with(sweeps: usize, warm_start: bool) -> Vec<Case> {
     contact.tree.sweeps = sweeps;
     contact.tree.warm_start = warm_start;
     fidelity::ours_cases(Engine::Tree, SuiteEngine::Tree, &contact).unwrap().cases
+}
+
+#[test]
+fn a_sole_on_its_corners_holds_twice_the_twist_a_pressed_face_does_and_the_patch_holds_the_face_s() {
+    // Four corner points at the sole's half-diagonal hold μN × 0.0583 m of twist against
+    // the closed form's μN × 0.0312 m: the spin stops in 0.535 of the angle. The patch
+    // puts the face's lever in the limit surface, and keeps every other case.
+    let mut contact = cpggym_env::robot::engine::ContactParams::default();
+    let points = fidelity::ours_cases(Engine::Tree, SuiteEngine::Tree, &contact).unwrap().cases;
+    contact.tree.friction = TreeFriction::Patch;
+    let patch = fidelity::ours_cases(Engine::Tree, SuiteEngine::Tree, &contact).unwrap().cases;
+    let (p, q) = (case(&points, "twist/stop-angle"), case(&patch, "twist/stop-angle"));
+    assert!(!p.pass && (p.value / p.expected - 0.535).abs() < 0.03, "{p:?}");
+    assert!(q.pass && (q.value / q.expected - 1.0).abs() < 0.05, "{q:?}");
+    for c in &patch {
+        assert!(c.pass, "{c:?}");
+    }
+    // rapier's twist limit is its points' too (μ Σ N·d in its simplified friction).
+    let (rapier, _) = cases(Engine::Rapier, SuiteEngine::Rapier);
+    let r = case(&rapier, "twist/stop-angle");
+    assert!(!r.pass && r.value / r.expected < 0.6, "{r:?}");
 }
 
 #[test]
@@ -186,7 +208,7 @@ fn the_cli_prints_the_json_cases_and_no_corpus_unless_asked() {
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON on stdout");
     assert!(v["corpus"].is_null());
     let cases = v["cases"].as_array().expect("cases");
-    assert_eq!(cases.len(), 15);
+    assert_eq!(cases.len(), 16);
     for c in cases {
         for key in ["name", "engine", "value", "expected", "tolerance", "pass"] {
             assert!(c.get(key).is_some(), "{key} missing in {c}");

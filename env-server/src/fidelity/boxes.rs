@@ -5,7 +5,7 @@
 //! has: in the box's frame of the plane the physics is the same, and every engine gets
 //! it the same way.
 
-use super::closed_form::{box_on_edge, incline_acceleration, pendulum_fall_time};
+use super::closed_form::{box_on_edge, incline_acceleration, pendulum_fall_time, rectangle_mean_radius, spin_stop_angle};
 use super::{Case, Sample, SuiteEngine};
 use crate::robot::engine::ContactParams;
 use crate::robot::SimConfig;
@@ -28,6 +28,8 @@ pub struct BoxRun {
     pub pos: [f64; 3],
     /// Start orientation (x, y, z, w).
     pub quat: [f64; 4],
+    /// Start yaw rate (rad/s, about the world's z through the centre); 0 starts at rest.
+    pub spin: f64,
     /// Gravity (m/s²).
     pub gravity: [f64; 3],
     /// Coulomb friction with the ground.
@@ -86,6 +88,10 @@ const STICK_MARGIN: f64 = 5.0 * std::f64::consts::PI / 180.0;
 const SLIDE_MARGIN: f64 = 10.0 * std::f64::consts::PI / 180.0;
 /// Drop height of the bottom face (m).
 const DROP: f64 = 0.05;
+/// Start yaw rate of the spinning sole (rad/s): its corners at 2.3 m/s. Fast enough that
+/// the spin lasts 30 of the robot's steps, so the step's own error (about half a step's
+/// turn) stays near 3 % of the angle.
+const SPIN: f64 = 40.0;
 /// Largest accepted lift of the sliding box's bottom face off the ground (m).
 ///
 /// The closed form is a box sliding flat on its bottom face, and it does here: the
@@ -122,11 +128,16 @@ pub enum BoxScenario {
     /// The same as `TipPast`, the box made of two welded halves: an articulated body
     /// must tip as the rigid one does.
     TipWelded,
+    /// The sole flat on the ground, spinning about its centre at 40 rad/s: friction stops
+    /// it after the angle a uniformly pressed 6 × 10 cm face gives, its torsional lever
+    /// μN × 0.0312 m. Four corner points hold μN × 0.0583 m, 1.87× as much, and stop it in
+    /// 0.53 of the angle: this is the case that measures how much yaw a loaded sole holds.
+    Twist,
 }
 
 impl BoxScenario {
     /// Every box scenario.
-    pub const ALL: [BoxScenario; 8] = [
+    pub const ALL: [BoxScenario; 9] = [
         BoxScenario::InclineStick,
         BoxScenario::InclineSlide,
         BoxScenario::DiagonalStick,
@@ -135,6 +146,7 @@ impl BoxScenario {
         BoxScenario::TipInside,
         BoxScenario::TipPast,
         BoxScenario::TipWelded,
+        BoxScenario::Twist,
     ];
 
     fn friction() -> f64 {
@@ -182,6 +194,7 @@ impl BoxScenario {
             mass: SOLE_MASS,
             pos: [0.0, 0.0, SOLE[2]],
             quat: [0.0, 0.0, 0.0, 1.0],
+            spin: 0.0,
             gravity: [0.0, 0.0, -G],
             friction: sim.friction as f64,
             restitution: sim.restitution as f64,
@@ -203,6 +216,7 @@ impl BoxScenario {
                 BoxRun { name, gravity: [G * th.sin() * dx, G * th.sin() * dy, -G * th.cos()], ..flat }
             }
             BoxScenario::Drop => BoxRun { name: "drop", pos: [0.0, 0.0, SOLE[2] + DROP], seconds: 2.0, ..flat },
+            BoxScenario::Twist => BoxRun { name: "twist", spin: SPIN, seconds: 0.5, ..flat },
             BoxScenario::TipInside | BoxScenario::TipPast | BoxScenario::TipWelded => {
                 let phi = self.tip_start();
                 let q = DQuat::from_rotation_y(phi);
@@ -265,6 +279,13 @@ impl BoxScenario {
             BoxScenario::TipInside => {
                 vec![Case::judge("tip/inside-final-tilt", engine, last.tilt().to_degrees(), 0.0, 1.0, "deg")]
             }
+            BoxScenario::Twist => {
+                // A box's yaw inertia over its mass: (w² + d²)/12 for its full sides.
+                let [hx, hy, _] = run.half;
+                let k2 = 4.0 * (hx * hx + hy * hy) / 12.0;
+                let expected = spin_stop_angle(run.spin, run.friction, G, rectangle_mean_radius(hx, hy), k2);
+                vec![Case::judge("twist/stop-angle", engine, yaw_turned(traj).to_degrees(), expected.to_degrees(), 0.1 * expected.to_degrees(), "deg")]
+            }
             BoxScenario::TipPast | BoxScenario::TipWelded => {
                 let start = self.tip_start();
                 let (omega2, balance) = box_on_edge(2.0 * TALL[0], 2.0 * TALL[2], G);
@@ -284,6 +305,22 @@ pub fn least_squares_slope(points: impl Iterator<Item = (f64, f64)> + Clone) -> 
     let (mx, my) = (sx / n, sy / n);
     let (sxy, sxx) = points.fold((0.0, 0.0), |(sxy, sxx), (x, y)| (sxy + (x - mx) * (y - my), sxx + (x - mx) * (x - mx)));
     if sxx > 0.0 { sxy / sxx } else { f64::NAN }
+}
+
+/// The yaw a trajectory turns through (rad, counterclockwise positive): the sum of its
+/// steps' yaw changes, each the smaller way round, so a spin past half a turn counts
+/// whole.
+pub fn yaw_turned(traj: &[Sample]) -> f64 {
+    let yaw = |s: &Sample| {
+        let x = s.rotation() * DVec3::X;
+        x.y.atan2(x.x)
+    };
+    traj.windows(2)
+        .map(|w| {
+            let d = yaw(&w[1]) - yaw(&w[0]);
+            (d + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
+        })
+        .sum()
 }
 
 /// First time the tilt reaches `tilt` (rad); NaN if it never does.

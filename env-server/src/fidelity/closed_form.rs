@@ -43,9 +43,62 @@ pub fn box_on_edge(w: f64, h: f64, g: f64) -> (f64, f64) {
     (3.0 * g / (2.0 * d), (w / h).atan())
 }
 
+/// Mean distance from the centre of a uniform rectangle with half sides `a` and `b`: the
+/// torsional lever of a flat face spinning under uniform pressure. The tree engine's
+/// friction patch uses the same closed form, so it is tested here against a direct
+/// integration.
+pub use crate::robot::engine::contact::rectangle_mean_radius;
+
+/// Angle (rad) a body turns through when it spins flat on the ground from `omega0`
+/// (rad/s) until friction stops it: the friction torque μ m g r is constant while it
+/// spins, so ω falls linearly at α = μ g r / k² and the angle is ω₀² / 2α. `r` is the
+/// torsional lever ([`rectangle_mean_radius`] for a flat rectangular face under uniform
+/// pressure), `k2` the body's yaw moment of inertia over its mass (m²).
+pub fn spin_stop_angle(omega0: f64, mu: f64, g: f64, r: f64, k2: f64) -> f64 {
+    let alpha = mu * g * r / k2;
+    omega0 * omega0 / (2.0 * alpha)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_mean_radius_of_a_square_and_of_a_segment() {
+        // A square of half side a: a(√2 + ln(1 + √2))/3.
+        let a = 0.04;
+        let square = a * (2f64.sqrt() + (1.0 + 2f64.sqrt()).ln()) / 3.0;
+        assert!((rectangle_mean_radius(a, a) - square).abs() < 1e-12);
+        // Thin rectangles tend to the segment's quarter length, continuously.
+        assert!((rectangle_mean_radius(1e-9, 0.05) - 0.025).abs() < 1e-8);
+        assert_eq!(rectangle_mean_radius(0.0, 0.05), 0.025);
+        // The sole (6 x 10 cm): 0.0312 m, against 0.0583 m to its corners.
+        let sole = rectangle_mean_radius(0.03, 0.05);
+        assert!((sole - 0.03119).abs() < 1e-5, "{sole}");
+        // By Monte Carlo's cousin, the midpoint rule on a fine grid.
+        let n = 400;
+        let mut sum = 0.0;
+        for i in 0..n {
+            for j in 0..n {
+                let (x, y) = ((i as f64 + 0.5) / n as f64 * 0.03, (j as f64 + 0.5) / n as f64 * 0.05);
+                sum += (x * x + y * y).sqrt();
+            }
+        }
+        assert!((sum / (n * n) as f64 - sole).abs() < 1e-6);
+    }
+
+    #[test]
+    fn a_spin_stops_in_the_angle_its_constant_deceleration_gives() {
+        // Stepping ω down at the constant α gives back ω₀²/2α.
+        let (omega0, mu, g, r, k2): (f64, f64, f64, f64, f64) = (40.0, 1.0, 9.81, 0.0312, 0.001133);
+        let alpha = mu * g * r / k2;
+        let (mut w, mut angle, dt): (f64, f64, f64) = (omega0, 0.0, 1e-6);
+        while w > 0.0 {
+            angle += (w - 0.5 * alpha * dt).max(0.0) * dt;
+            w -= alpha * dt;
+        }
+        assert!((angle / spin_stop_angle(omega0, mu, g, r, k2) - 1.0).abs() < 1e-4);
+    }
 
     #[test]
     fn small_tilts_give_the_linear_pendulum_time() {

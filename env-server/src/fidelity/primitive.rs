@@ -57,8 +57,16 @@ pub fn simulate(engine: Engine, run: &BoxRun) -> Result<Vec<Sample>, FidelityErr
             for (offset, half, mass) in parts(run) {
                 let inertia = box_inertia(half, mass).as_vec3();
                 let part = pose * Pose::from_translation(offset.as_vec3());
+                // The spin is about the box's centre: a part off the axis also moves.
+                let spin = Vector::new(0.0, 0.0, run.spin as f32);
+                let linvel = spin.cross(pose.rotation * offset.as_vec3());
                 let body = world.insert_body(
-                    RigidBodyBuilder::dynamic().pose(part).can_sleep(false).additional_mass_properties(MassProperties::new(Vector::ZERO, mass as f32, inertia)),
+                    RigidBodyBuilder::dynamic()
+                        .pose(part)
+                        .can_sleep(false)
+                        .additional_mass_properties(MassProperties::new(Vector::ZERO, mass as f32, inertia))
+                        .angvel(spin)
+                        .linvel(linvel),
                 );
                 world.insert_collider(rapier::solid_box(half.map(|h| h as f32), &cfg, rapier::GROUND), Some(body));
                 bodies.push((body, offset));
@@ -110,6 +118,9 @@ pub fn simulate(engine: Engine, run: &BoxRun) -> Result<Vec<Sample>, FidelityErr
             let [x, y, z, w] = run.quat;
             let rot = DQuat::from_xyzw(x, y, z, w);
             let mut world = World::new(tree, Vec::new(), RootJoint::Free, params, DVec3::from_array(run.pos) + rot * base, rot, Vec::new()).map_err(FidelityError::Tree)?;
+            // The spin about the box's centre moves the root's origin when it is off it.
+            let spin = DVec3::Z * run.spin;
+            world.set_root_velocity(spin.cross(rot * base), spin);
             for k in 0..=steps {
                 if k > 0 {
                     world.step(&[]);

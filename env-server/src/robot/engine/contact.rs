@@ -90,6 +90,38 @@ impl Default for RapierContact {
     }
 }
 
+/// How the tree engine's friction acts on a body's points on the ground.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum TreeFriction {
+    /// A Coulomb cone at every point (the default). A face flat on its four corners then
+    /// holds μN times its half-diagonal of twist, 1.87× the uniformly pressed 6 × 10 cm
+    /// sole's (the suite's `twist/stop-angle`).
+    #[default]
+    Points,
+    /// One friction patch per body, at the centre of its points on the ground: a force
+    /// and a twist in one elliptic limit surface, |f|² + (τ/r)² ≤ (μN)², with N the
+    /// points' normal impulses summed and r the twist lever of a uniformly pressed
+    /// rectangle of the points' spread ([`rectangle_mean_radius`] of the square roots of
+    /// their horizontal covariance's eigenvalues: exact for a rectangle's corners, a
+    /// quarter of the length for an edge's two, none for a single point).
+    Patch,
+}
+
+/// Mean distance (m) from the centre of a uniform rectangle with half sides `a` and `b`:
+/// the lever of its torsional friction, μN times this, when it spins flat about its centre
+/// under uniform pressure. The integral of √(x² + y²) over the quarter [0, a] × [0, b] is
+/// ⅓[a b d + ½a³ ln((b + d)/a) + ½b³ ln((a + d)/b)], d = √(a² + b²); with a side of zero
+/// it is a segment, whose mean distance is a quarter of its length.
+pub fn rectangle_mean_radius(a: f64, b: f64) -> f64 {
+    let (a, b) = (a.abs(), b.abs());
+    if a == 0.0 || b == 0.0 {
+        return a.max(b) / 2.0;
+    }
+    let d = (a * a + b * b).sqrt();
+    (a * b * d + 0.5 * a.powi(3) * ((b + d) / a).ln() + 0.5 * b.powi(3) * ((a + d) / b).ln()) / (3.0 * a * b)
+}
+
 /// The tree engine's velocity-level contact rows against the ground plane.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -107,6 +139,8 @@ pub struct TreeContact {
     /// Start each step's sweeps from the impulses the same contact points and limits
     /// carried in the step before. Default true.
     pub warm_start: bool,
+    /// Friction at every point, or one patch per body. Default `points`.
+    pub friction: TreeFriction,
 }
 
 impl Default for TreeContact {
@@ -118,6 +152,7 @@ impl Default for TreeContact {
             margin: 0.002,
             sweeps: 8,
             warm_start: true,
+            friction: TreeFriction::Points,
         }
     }
 }
@@ -188,5 +223,29 @@ impl ContactParams {
             ));
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_tree_friction_reads_from_toml_and_an_old_table_keeps_the_points() {
+        let patch: ContactParams = toml::from_str("[tree]\nfriction = \"patch\"\n").expect("patch");
+        assert_eq!(patch.tree.friction, TreeFriction::Patch);
+        // A table written before the key existed (every recorded run's) replays as it ran.
+        let old: ContactParams = toml::from_str("[tree]\nsweeps = 16\n").expect("old");
+        assert_eq!(old.tree.friction, TreeFriction::Points);
+        let err = toml::from_str::<ContactParams>("[tree]\nfriction = \"patches\"\n").unwrap_err().to_string();
+        assert!(err.contains("patches") && err.contains("points"), "{err}");
+    }
+
+    #[test]
+    fn a_rectangles_mean_radius_lies_between_its_inscribed_and_its_corners() {
+        for (a, b) in [(0.03f64, 0.05f64), (0.02, 0.02), (0.001, 0.08)] {
+            let r = rectangle_mean_radius(a, b);
+            assert!(r > a.min(b) / 2.0 && r < (a * a + b * b).sqrt() * 0.55, "{a} {b}: {r}");
+        }
     }
 }

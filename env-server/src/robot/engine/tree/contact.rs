@@ -12,9 +12,9 @@
 //! (at most 12 entries on the Bioloid) instead of a dense M̃⁻¹ Jᵀ over every DoF, and the
 //! velocities are recovered once at the end, ν = ν* + L⁻¹ D⁻¹ W.
 
-use super::workspace::{Contact, Limit, Workspace};
+use super::workspace::{Contact, Limit, Pool, Workspace};
 use super::world::World;
-use crate::robot::engine::contact::TreeContact;
+use crate::robot::engine::contact::{rectangle_mean_radius, TreeContact, TreeFriction};
 use rapier3d::glamx::DVec3;
 
 /// Runs of consecutive items on the same body, as (first, past the last).
@@ -40,6 +40,8 @@ impl World {
         let (v, w, nu_free) = (&ws.v, &ws.w, &ws.nu);
         let contacts = &mut ws.contacts;
         contacts.clear();
+        let patches = &mut ws.patches;
+        patches.clear();
         for i in 0..self.bodies.len() {
             // Most bodies are far from the ground: skip one whose every point is, judged by
             // a sphere round its origin holding them all, moving at most as fast as the
@@ -66,10 +68,19 @@ impl World {
                 let target = normal_target(&self.params.contact, gap, vp.z, dt, self.params.restitution, self.params.contact_stiffness_scale);
                 let point = self.point_base[i] + j;
                 let c = contacts.next(i, point, target, pt.friction, if warm { self.warm[point] } else { DVec3::ZERO });
+                c.at = u + self.root_pos;
+                // A box corner's friction goes to its body's patch; a rod tip keeps its own.
+                c.in_patch = self.params.contact.friction == TreeFriction::Patch && pt.radius == 0.0;
                 c.y.extend(self.cols[i].iter().map(|&k| {
                     let (om, vk) = self.motion[k];
                     vk + om.cross(u)
                 }));
+            }
+        }
+        if self.params.contact.friction == TreeFriction::Patch {
+            runs_of(contacts.as_slice().iter().map(|c| c.body), &mut ws.runs);
+            for &(start, end) in &ws.runs {
+                self.build_patch(&mut contacts.as_mut_slice()[start..end], patches, warm);
             }
         }
         let limits = &mut ws.limits;
@@ -94,7 +105,7 @@ impl World {
         }
         let mass = &ws.mass;
         let inv = |d: f64| if d > 1e-12 { 1.0 / d } else { 0.0 };
-        for c in contacts.iter_mut() {
+        for c in contacts.iter_mut().chain(patches.iter_mut()) {
             let cols = &self.cols[c.body];
             c.free = c.y.iter().zip(cols).fold(DVec3::ZERO, |s, (&j, &k)| s + j * nu_free[k]);
             mass.solve_lt_on_path(cols, &mut c.y);
@@ -111,6 +122,47 @@ impl World {
         }
     }
 
+    /// The friction patch of one body's run of contacts: a force at the centre of its box
+    /// corners on the ground and a twist about the vertical, their bound the corners'
+    /// normals summed ([`TreeFriction::Patch`]). The corners' own cones are emptied; a run
+    /// without corners (rod tips only) gets no patch.
+    fn build_patch(&self, run: &mut [Contact], patches: &mut Pool<Contact>, warm: bool) {
+        let corners = || run.iter().filter(|c| c.in_patch);
+        let n = corners().count();
+        if n == 0 {
+            return;
+        }
+        let centre = corners().fold(DVec3::ZERO, |s, c| s + c.at) / n as f64;
+        // The spread's principal half-extents: for a rectangle's corners the eigenvalues
+        // of their horizontal covariance are the squared half sides, in any orientation.
+        let (mut sxx, mut syy, mut sxy) = (0.0, 0.0, 0.0);
+        for c in corners() {
+            let d = c.at - centre;
+            sxx += d.x * d.x;
+            syy += d.y * d.y;
+            sxy += d.x * d.y;
+        }
+        let (sxx, syy, sxy) = (sxx / n as f64, syy / n as f64, sxy / n as f64);
+        let (mean, dev) = (0.5 * (sxx + syy), (0.25 * (sxx - syy).powi(2) + sxy * sxy).sqrt());
+        let lever = rectangle_mean_radius((mean + dev).max(0.0).sqrt(), (mean - dev).max(0.0).sqrt());
+        let (body, mu) = match corners().next() {
+            Some(c) => (c.body, c.mu),
+            None => return,
+        };
+        for c in run.iter_mut().filter(|c| c.in_patch) {
+            c.mu = 0.0;
+        }
+        let p = patches.next(body, body, 0.0, mu, if warm { self.warm_patch[body] } else { DVec3::ZERO });
+        p.at = DVec3::new(centre.x, centre.y, 0.0);
+        p.lever = lever;
+        let u = p.at - self.root_pos;
+        p.y.extend(self.cols[body].iter().map(|&k| {
+            let (om, vk) = self.motion[k];
+            let v = vk + om.cross(u);
+            DVec3::new(v.x, v.y, om.z)
+        }));
+    }
+
     /// Projected Gauss–Seidel over this step's contacts and limits, then `ws.nu` updated
     /// by their impulses.
     ///
@@ -121,7 +173,7 @@ impl World {
     pub(super) fn solve_rows(&self, ws: &mut Workspace) {
         let acc = &mut ws.impulse_lt[..];
         acc.iter_mut().for_each(|x| *x = 0.0);
-        let (contacts, limits) = (ws.contacts.as_mut_slice(), ws.limits.as_mut_slice());
+        let (contacts, limits, patches) = (ws.contacts.as_mut_slice(), ws.limits.as_mut_slice(), ws.patches.as_mut_slice());
         if contacts.is_empty() && limits.is_empty() {
             return;
         }
@@ -129,7 +181,7 @@ impl World {
         runs_of(contacts.iter().map(|c| c.body), contact_runs);
         runs_of(limits.iter().map(|r| r.body), limit_runs);
         // Warm-started impulses already act: start the sum from them.
-        for c in contacts.iter() {
+        for c in contacts.iter().chain(patches.iter()) {
             if c.impulse != DVec3::ZERO {
                 for (&k, y) in self.cols[c.body].iter().zip(&c.y) {
                     acc[k] += c.impulse.z * y.z;
@@ -147,7 +199,11 @@ impl World {
         }
         let local = &mut ws.local;
         for _ in 0..self.params.contact.sweeps {
-            sweep_runs(contact_runs, contacts, |c| c.body, &self.cols, acc, local, solve_contact);
+            if patches.is_empty() {
+                sweep_runs(contact_runs, contacts, |c| c.body, &self.cols, acc, local, solve_contact);
+            } else {
+                sweep_patched(contact_runs, contacts, patches, &self.cols, acc, local);
+            }
             sweep_runs(limit_runs, limits, |r| r.body, &self.cols, acc, local, solve_limit);
         }
         ws.mass.solve_dl(acc);
@@ -169,6 +225,57 @@ fn sweep_runs<T>(runs: &[(usize, usize)], items: &mut [T], body: impl Fn(&T) -> 
         }
         for (&c, &x) in cols.iter().zip(local.iter()) {
             acc[c] = x;
+        }
+    }
+}
+
+/// [`sweep_runs`] over contact runs with friction patches: each run's points (their
+/// normals, and the friction of any point outside the patch), then its body's patch in
+/// the bound their normals now give. Runs and patches are both in body order; a run
+/// without a patch has no corners on the ground.
+fn sweep_patched(runs: &[(usize, usize)], contacts: &mut [Contact], patches: &mut [Contact], cols: &[Vec<usize>], acc: &mut [f64], local: &mut Vec<f64>) {
+    let mut next = 0;
+    for &(start, end) in runs {
+        let body = contacts[start].body;
+        let cols = &cols[body];
+        local.clear();
+        local.extend(cols.iter().map(|&c| acc[c]));
+        for c in &mut contacts[start..end] {
+            solve_contact(c, local);
+        }
+        if let Some(p) = patches.get_mut(next).filter(|p| p.body == body) {
+            let normal = contacts[start..end].iter().filter(|c| c.in_patch).map(|c| c.impulse.z).sum();
+            solve_patch(p, local, normal);
+            next += 1;
+        }
+        for (&c, &x) in cols.iter().zip(local.iter()) {
+            acc[c] = x;
+        }
+    }
+}
+
+/// One Gauss–Seidel update of a friction patch under the normal impulse `normal` of its
+/// points: force (x, y) and twist (z) each towards zero velocity, then projected into the
+/// elliptic limit surface |f|² + (τ/r)² ≤ (μN)² (a patch of no spread holds no twist).
+fn solve_patch(p: &mut Contact, acc: &mut [f64], normal: f64) {
+    let s = p.y_hat.iter().zip(acc.iter()).fold(DVec3::ZERO, |s, (h, &a)| s + *h * a);
+    let vel = p.free + s;
+    let mut i = p.impulse - vel * p.inv_diag;
+    let limit = p.mu * normal;
+    let twist = if p.lever > 0.0 { i.z / p.lever } else { 0.0 };
+    let norm = (i.x * i.x + i.y * i.y + twist * twist).sqrt();
+    if norm > limit {
+        let k = if norm > 0.0 { limit / norm } else { 0.0 };
+        i *= k;
+    }
+    if p.lever <= 0.0 {
+        i.z = 0.0;
+    }
+    let d = i - p.impulse;
+    p.impulse = i;
+    if d != DVec3::ZERO {
+        for (a, y) in acc.iter_mut().zip(&p.y) {
+            *a += d.x * y.x + d.y * y.y + d.z * y.z;
         }
     }
 }

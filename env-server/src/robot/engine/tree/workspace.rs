@@ -42,6 +42,8 @@ pub(super) struct Workspace {
     pub impulse_lt: Vec<f64>,
     /// This step's contacts, one per point near the ground.
     pub contacts: Pool<Contact>,
+    /// This step's friction patches (`TreeFriction::Patch`), one per run of `contacts`.
+    pub patches: Pool<Contact>,
     /// This step's joint-limit rows.
     pub limits: Pool<Limit>,
     /// Runs of contacts on one body, as (first, past the last).
@@ -70,6 +72,7 @@ impl Workspace {
             nu: vec![0.0; dofs],
             impulse_lt: vec![0.0; dofs],
             contacts: Pool::new(max_contacts, || Contact::with_capacity(dofs)),
+            patches: Pool::new(bodies, || Contact::with_capacity(dofs)),
             limits: Pool::new(max_limits, || Limit::with_capacity(dofs)),
             runs: Vec::with_capacity(max_contacts),
             limit_runs: Vec::with_capacity(max_limits),
@@ -130,13 +133,21 @@ impl<T> Pool<T> {
 }
 
 /// A contact point: a unilateral normal row (z) and two friction rows (x, y) in a
-/// circular cone, all on one body's columns (`World::cols`, its DoF path).
+/// circular cone, all on one body's columns (`World::cols`, its DoF path). A friction
+/// patch is one too: its x and y rows are the force at the centre of the body's points,
+/// its z row the twist about the vertical, bounded together by the points' normals.
 #[derive(Debug, Clone)]
 pub(super) struct Contact {
     /// The body whose point it is.
     pub(super) body: usize,
-    /// The point's index among all the world's points (`World::warm`).
+    /// The point's index among all the world's points (`World::warm`); a patch's body.
     pub(super) point: usize,
+    /// Where the row acts (world): the point, or the patch's centre.
+    pub(super) at: DVec3,
+    /// A patch's twist lever (m); 0 for a point.
+    pub(super) lever: f64,
+    /// A point whose friction its body's patch carries (its own cone is then empty).
+    pub(super) in_patch: bool,
     /// J's three rows per column (the point's velocity per unit rate), then
     /// y = L⁻ᵀ Jᵀ there (zero elsewhere).
     pub(super) y: Vec<DVec3>,
@@ -156,7 +167,7 @@ pub(super) struct Contact {
 
 impl Contact {
     fn with_capacity(dofs: usize) -> Self {
-        Contact { body: 0, point: 0, y: Vec::with_capacity(dofs), y_hat: Vec::with_capacity(dofs), free: DVec3::ZERO, inv_diag: DVec3::ZERO, target: 0.0, mu: 0.0, impulse: DVec3::ZERO }
+        Contact { body: 0, point: 0, at: DVec3::ZERO, lever: 0.0, in_patch: false, y: Vec::with_capacity(dofs), y_hat: Vec::with_capacity(dofs), free: DVec3::ZERO, inv_diag: DVec3::ZERO, target: 0.0, mu: 0.0, impulse: DVec3::ZERO }
     }
 }
 
@@ -166,6 +177,9 @@ impl Pool<Contact> {
         let c = self.slot(|| Contact::with_capacity(0));
         c.body = body;
         c.point = point;
+        c.at = DVec3::ZERO;
+        c.lever = 0.0;
+        c.in_patch = false;
         c.y.clear();
         c.y_hat.clear();
         c.target = target;

@@ -162,6 +162,8 @@ pub struct World {
     pub(super) warm: Vec<DVec3>,
     /// The same for each joint limit (2 × DoF, + 1 for the upper).
     pub(super) warm_limit: Vec<f64>,
+    /// The same for each body's friction patch (force x, y, twist z).
+    pub(super) warm_patch: Vec<DVec3>,
     /// Normal impulse carried by each body's ground contacts in the last step (N·s).
     pub(super) contact_impulse: Vec<f64>,
     /// Forces (N) at bodies' centres of mass for the next step.
@@ -256,6 +258,7 @@ impl World {
             point_base: bodies.iter().scan(0, |next, b| { let first = *next; *next += b.points.len(); Some(first) }).collect(),
             warm: vec![DVec3::ZERO; max_contacts],
             warm_limit: vec![0.0; max_limits],
+            warm_patch: vec![DVec3::ZERO; nb],
             reach: bodies.iter().map(|b| b.points.iter().map(|p| p.local.length() + p.radius).fold(f64::NEG_INFINITY, f64::max)).collect(),
             contact_impulse: vec![0.0; nb],
             // Room for the pushes of a step, so that the first one does not allocate.
@@ -314,6 +317,20 @@ impl World {
         self.external.push((body, force));
     }
 
+    /// Sets the root's velocity, world axes: its origin's linear velocity and its angular
+    /// velocity, each on the root DoF it has (a sagittal root keeps x, z and the pitch
+    /// rate; a fixed root none). Joint rates are untouched. A start state, for a scenario
+    /// that begins in motion.
+    pub fn set_root_velocity(&mut self, linear: DVec3, angular: DVec3) {
+        let lin = self.root_lin.len();
+        for (k, axis) in self.root_lin.iter().enumerate() {
+            self.nu[k] = axis.dot(linear);
+        }
+        for (k, axis) in self.root_ang.iter().enumerate() {
+            self.nu[lin + k] = axis.dot(angular);
+        }
+    }
+
     /// Whether every coordinate and velocity is finite.
     pub fn is_finite(&self) -> bool {
         self.root_pos.is_finite() && self.root_rot.is_finite() && self.q.iter().chain(&self.nu).all(|x| x.is_finite())
@@ -332,9 +349,13 @@ impl World {
             self.contact_impulse.iter_mut().for_each(|x| *x = 0.0);
             self.warm.iter_mut().for_each(|x| *x = DVec3::ZERO);
             self.warm_limit.iter_mut().for_each(|x| *x = 0.0);
+            self.warm_patch.iter_mut().for_each(|x| *x = DVec3::ZERO);
             for c in ws.contacts.as_slice() {
                 self.contact_impulse[c.body] += c.impulse.z;
                 self.warm[c.point] = c.impulse;
+            }
+            for p in ws.patches.as_slice() {
+                self.warm_patch[p.point] = p.impulse;
             }
             for r in ws.limits.as_slice() {
                 self.warm_limit[r.slot] = r.impulse;
