@@ -247,6 +247,25 @@ fn overrides_accept_the_kwargs_users_type() {
 }
 
 #[test]
+fn a_nested_table_is_merged_into_the_one_it_lands_in_key_by_key() {
+    // As a run config's `[env.sim.contact.tree]` arrives: the rest of `sim`, the preset's
+    // rods among it, stays.
+    let t: toml::Table = toml::from_str("preset = \"bioloid18-rods4\"\n[sim.contact.tree]\nfriction = \"patch\"\nsweeps = 12\n[randomise]\nfriction = [0.9, 1.1]\n").unwrap();
+    let c = EnvConfig::default().with_overrides(&t).unwrap();
+    assert_eq!(c.sim.support, cpggym_env::robot::Support::Rods4);
+    assert_eq!(c.sim.contact.tree.friction, cpggym_env::robot::engine::contact::TreeFriction::Patch);
+    assert_eq!(c.sim.contact.tree.sweeps, 12);
+    assert_eq!(c.sim.contact.tree.baumgarte, 0.2);
+    assert_eq!(c.randomise.friction, Some([0.9, 1.1]));
+    // A key deep in a table is checked as its dotted name would be, and named so.
+    let bad: toml::Table = toml::from_str("[sim.contact.tree]\nsweep = 12\n").unwrap();
+    let e = EnvConfig::default().with_overrides(&bad).unwrap_err();
+    assert_eq!((e.key.as_str(), e.reason.as_str()), ("sim.contact.tree.sweep", "unknown config key"));
+    let bad: toml::Table = toml::from_str("[randomise]\nfrictions = [0.9, 1.1]\n").unwrap();
+    assert_eq!(EnvConfig::default().with_overrides(&bad).unwrap_err().key, "randomise.frictions");
+}
+
+#[test]
 fn fitness_functions_follow_their_definitions() {
     use cpggym_env::env::{EpisodeSummary, GaitWeights};
     let s = EpisodeSummary {

@@ -104,6 +104,32 @@ impl Default for EnvConfig {
     }
 }
 
+/// Sets `value` at `leaf` of `t`, `key` its dotted name for errors. A table into a table
+/// goes key by key, each checked as a dotted key would be, so that a partial table
+/// (`[env.sim.contact.tree]` in a run config) keeps the rest of what it lands in; anything
+/// else replaces the old value, an integer widened where a float was.
+fn set_key(t: &mut toml::Table, leaf: &str, value: toml::Value, key: &str) -> Result<(), ConfigError> {
+    if let (Some(toml::Value::Table(old)), toml::Value::Table(new)) = (t.get_mut(leaf), &value) {
+        for (k, v) in new {
+            let path = format!("{key}.{k}");
+            // An unset range is left out of the serialised table, but is a key all the same.
+            let unset_range = key == "randomise" && Randomisation::KEYS.contains(&k.as_str());
+            if !old.contains_key(k) && !unset_range {
+                return Err(ConfigError::new(path.as_str(), "unknown config key"));
+            }
+            set_key(old, k, v.clone(), &path)?;
+        }
+        return Ok(());
+    }
+    // Integers where floats are expected are what users type; widen them.
+    let value = match (t.get(leaf), value) {
+        (Some(toml::Value::Float(_)), toml::Value::Integer(i)) => toml::Value::Float(i as f64),
+        (_, v) => v,
+    };
+    t.insert(leaf.to_string(), value);
+    Ok(())
+}
+
 /// The bundled presets, by name.
 pub const PRESETS: &[(&str, &str)] = &[
     ("bioloid18-free", include_str!("../../../models/presets/bioloid18-free.toml")),
@@ -141,7 +167,7 @@ impl EnvConfig {
     }
 
     /// A copy with `overrides` applied. Keys are config keys (`dof`, `sim.dt`, or a
-    /// nested table), plus shorthands: `support`, `friction`, `restitution`,
+    /// nested table, merged key by key into the one it lands in), plus shorthands: `support`, `friction`, `restitution`,
     /// `self_collision`, `engine` and `servo` (a preset name or a table) go to `sim`, and `preset` names the starting preset. A range of
     /// `randomise` may be set by its dotted key (`randomise.friction`) though an unset
     /// one is absent from the serialised table. A bad key or value is an error naming it.
@@ -199,12 +225,7 @@ impl EnvConfig {
             if !t.contains_key(leaf) && !unset_range {
                 return Err(ConfigError::new(key.as_str(), "unknown config key"));
             }
-            // Integers where floats are expected are what users type; widen them.
-            let value = match (t.get(leaf), value) {
-                (Some(toml::Value::Float(_)), toml::Value::Integer(i)) => toml::Value::Float(i as f64),
-                (_, v) => v,
-            };
-            t.insert(leaf.to_string(), value);
+            set_key(t, leaf, value, key)?;
         }
         base = tree.try_into()?;
         base.validate()?;
