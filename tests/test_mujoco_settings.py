@@ -3,6 +3,7 @@ the contact options the fidelity suite chose (docs/benchmarks.md, "MuJoCo's sett
 so the suite judges the same MuJoCo the corpus replay and the arbiter run. A new path
 that compiles a model without apply_settings fails here."""
 import json
+import math
 import re
 import subprocess
 import sys
@@ -109,3 +110,22 @@ def test_unknown_settings_are_refused():
     model = mujoco.MjModel.from_xml_string("<mujoco/>")
     with pytest.raises(ValueError, match="unknown MuJoCo settings"):
         ce.apply_settings(model, {"cone": "elliptic", "impratoi": 100})
+
+
+@pytest.mark.parametrize("quat", [[0, 0, 0, 1], [0, 0, 0.38268343, 0.92387953]])
+def test_the_twist_boxs_spin_reaches_mujoco_about_the_worlds_vertical(quat):
+    # The suite's twist case starts the sole spinning at 40 rad/s about the world's z;
+    # MuJoCo's free joint takes its angular velocity in the body's frame. Its corners then
+    # stop it after about 0.535 of the uniform face's 169.8 degrees, whatever its start yaw.
+    box = {"friction": 1.0, "half": [0.03, 0.05, 0.01], "pos": [0, 0, 0.01], "quat": quat, "spin": 40.0,
+           "gravity": [0, 0, -9.81], "mass": 0.1, "dt": 0.005, "seconds": 0.5, "welded": False}
+    traj = fidelity_mujoco.run_box(box)
+
+    def yaw(s):
+        x, y, z, w = s["quat"]
+        return 2.0 * math.atan2(z, w)
+
+    turned = sum((yaw(b) - yaw(a) + math.pi) % math.tau - math.pi for a, b in zip(traj, traj[1:]))
+    assert 80.0 < math.degrees(turned) < 100.0
+    # Flat all the while: the spin is about the vertical, not a tumble.
+    assert all(abs(s["quat"][0]) < 0.01 and abs(s["quat"][1]) < 0.01 for s in traj)
