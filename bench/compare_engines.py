@@ -217,7 +217,8 @@ SPEED, MARGIN = 6.2, 0.005
 
 def gait_setup(urdf_text, dt, g, sub=1, settings=None):
     """The benchmark's MuJoCo model at step ``dt`` in the gait's start pose on its
-    support, robot-robot contacts off, lowered onto the floor, and the actuator command of
+    support, robot-robot contacts off unless the gait's ``self_collision`` (as cpggym's
+    ``sim.self_collision``) keeps them, lowered onto the floor, and the actuator command of
     every MuJoCo step: each of the gait's goals held for ``sub`` steps (MuJoCo finer than
     the gait's own step), through the AX-12A's rate limit (env-server/src/robot/servo.rs:
     6.2 rad/s outside a 0.005 rad margin). The limit is open-loop, so the whole table is
@@ -226,8 +227,8 @@ def gait_setup(urdf_text, dt, g, sub=1, settings=None):
     import mujoco
     import numpy as np
 
-    model, data = mujoco_model(urdf_text, dt, height=0.5, floor="50 50 0.1", self_contacts=False, base=g["support"],
-                               settings=settings)
+    model, data = mujoco_model(urdf_text, dt, height=0.5, floor="50 50 0.1", self_contacts=g.get("self_collision", False),
+                               base=g["support"], settings=settings)
     start = dict(g["joints"])
     names = [n for n, _ in g["joints"]][: g["driven"]]
     act = [model.joint(model.actuator_trnid[i][0]).name for i in range(model.nu)]

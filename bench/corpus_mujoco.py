@@ -9,7 +9,8 @@ them open-loop with the AX-12A law (compare_engines.gait_setup: the goal rate-li
 armature as compare_engines.mujoco_model) and prints one outcome per gait as JSON:
 whether it fell, when, the forward travel of the torso at the end, and the episode's
 summary (what cpggym's fitness functions read). Robot-robot
-contacts are off, as in our engines. MuJoCo's contact options are
+contacts are off, as in our engines, unless the gait's config collides the robot's links
+(`sim.self_collision`, rapier's). MuJoCo's contact options are
 compare_engines.MUJOCO_SETTINGS (the elliptic cone at frictional impedance ratio 100), the ones the
 closed-form fidelity suite chose; the rest of its contact model is its default.
 """

@@ -107,3 +107,20 @@ def test_the_floor_contacts_get_the_worlds_friction(friction):
         mujoco.mj_step(model2, data2)
     assert data2.ncon > 0
     assert [float(f) for f in data2.contact.friction[: data2.ncon, 0]] == pytest.approx([friction] * data2.ncon)
+
+
+@pytest.mark.parametrize("self_collision", [False, True])
+def test_the_corpus_keeps_the_robots_own_contacts_only_for_a_self_colliding_gait(self_collision):
+    # cpggym's engines let the links pass through each other unless `sim.self_collision`;
+    # MuJoCo replays a gait the same way.
+    model, _ = ce.mujoco_model(URDF.read_text(), 0.001)
+    names = [model.joint(model.actuator_trnid[i][0]).name for i in range(model.nu)]
+    stand = [ce.stand_angle(n) for n in names]
+    gait = {"name": "stand", "support": "none", "joints": [[n, a] for n, a in zip(names, stand)], "driven": len(names),
+            "friction": 1.0, "goals": [stand] * 2, "dt": 0.005, "self_collision": self_collision}
+    model2, _, _ = ce.gait_setup(URDF.read_text(), corpus_mujoco.DT, gait, 5)
+    floor = model2.geom("floor").id
+    robot = [g for g in range(model2.ngeom) if g != floor]
+    # A pair of robot geoms can touch if one's contype meets the other's conaffinity.
+    meets = any(model2.geom_contype[a] & model2.geom_conaffinity[b] for a in robot for b in robot if a != b)
+    assert meets == self_collision

@@ -179,6 +179,9 @@ pub struct Goals {
     pub support: &'static str,
     /// Ground friction (the world's).
     pub friction: f64,
+    /// Whether the robot's links collide with each other (`sim.self_collision`): MuJoCo
+    /// then keeps its robot-robot contacts, as rapier does.
+    pub self_collision: bool,
     /// The world the goals were recorded in (the reset seed's); MuJoCo is given only its
     /// friction, above.
     #[serde(skip)]
@@ -265,6 +268,8 @@ pub fn goals_in(gait: &Gait, seed: u64) -> Result<Goals, FidelityError> {
     let mut cfg = gait.cfg.clone();
     cfg.sim.engine = Engine::Tree;
     cfg.sim.support = Support::Fixed;
+    // The held tree has no self-collision, and the goals do not depend on it.
+    cfg.sim.self_collision = false;
     let fail = |e: &dyn std::fmt::Display| {
         corpus_error(format!("{}: recording its goals: {e}", gait.name))
     };
@@ -297,6 +302,7 @@ pub fn goals_in(gait: &Gait, seed: u64) -> Result<Goals, FidelityError> {
         seconds: cfg.episode_seconds,
         support,
         friction: world.friction,
+        self_collision: gait.cfg.sim.self_collision,
         world,
         fall_height_fraction: cfg.fall_height_fraction,
         fall_tilt_deg: cfg.fall_tilt_deg,
@@ -516,6 +522,24 @@ mod tests {
             fell_at: fell.then_some(1.0),
             distance,
         }
+    }
+
+    #[test]
+    fn a_self_colliding_gaits_goals_are_recorded_and_say_so() {
+        // The held tree that records the goals has no self-collision; MuJoCo is told to keep
+        // the robot's own contacts, as rapier would.
+        let mut cfg = EnvConfig::preset("bioloid18-free").expect("preset");
+        cfg.sim.engine = Engine::Rapier;
+        cfg.sim.self_collision = true;
+        cfg.episode_seconds = 0.5;
+        // No genome: the base network, as `base_genome = []` means.
+        let genome: Vec<f64> = Vec::new();
+        let goals = goals_in(&Gait::new("self", cfg.clone(), &genome), 0).expect("goals");
+        assert!(goals.self_collision && !goals.goals.is_empty());
+        let json = serde_json::to_value(&goals).expect("json");
+        assert_eq!(json["self_collision"], serde_json::Value::Bool(true));
+        cfg.sim.self_collision = false;
+        assert!(!goals_in(&Gait::new("off", cfg, &genome), 0).expect("goals").self_collision);
     }
 
     #[test]
