@@ -22,12 +22,19 @@ def ga_binary():
     return str(os.path.join(os.path.dirname(server_binary()), "cpggym-ga"))
 
 
-def test_a_held_stand_pose_is_summed_as_the_env_sums_it():
+def stand_gait(steps, **fields):
+    """A corpus request's gait that holds every joint at its stand angle for `steps` steps
+    of 5 ms, unsupported, with `fields` added or replaced; and the stand angles."""
     model, _ = ce.mujoco_model(URDF.read_text(), 0.001)
     names = [model.joint(model.actuator_trnid[i][0]).name for i in range(model.nu)]
     stand = [ce.stand_angle(n) for n in names]
     gait = {"name": "stand", "support": "none", "joints": [[n, a] for n, a in zip(names, stand)], "driven": len(names),
-            "friction": 1.0, "goals": [stand] * 200, "dt": 0.005, "fall_height_fraction": 0.6, "fall_tilt_deg": 50.0}
+            "friction": 1.0, "goals": [stand] * steps, "dt": 0.005, **fields}
+    return gait, stand
+
+
+def test_a_held_stand_pose_is_summed_as_the_env_sums_it():
+    gait, stand = stand_gait(200, fall_height_fraction=0.6, fall_tilt_deg=50.0)
     out = corpus_mujoco.replay(URDF.read_text(), gait)
     s = out["summary"]
     assert not out["fell"] and not s["fell"]
@@ -96,11 +103,7 @@ def test_mujoco_missing_is_a_clear_error(tmp_path):
 def test_the_floor_contacts_get_the_worlds_friction(friction):
     # MuJoCo takes the larger friction of a pair: a world below the robot's own default
     # of 1 must reach the contacts too, not only the floor geom.
-    model, _ = ce.mujoco_model(URDF.read_text(), 0.001)
-    names = [model.joint(model.actuator_trnid[i][0]).name for i in range(model.nu)]
-    stand = [ce.stand_angle(n) for n in names]
-    gait = {"name": "stand", "support": "none", "joints": [[n, a] for n, a in zip(names, stand)], "driven": len(names),
-            "friction": friction, "goals": [stand] * 4, "dt": 0.005}
+    gait, _ = stand_gait(4, friction=friction)
     model2, data2, table = ce.gait_setup(URDF.read_text(), corpus_mujoco.DT, gait, 5)
     for row in table:
         data2.ctrl[:] = row
@@ -113,11 +116,7 @@ def test_the_floor_contacts_get_the_worlds_friction(friction):
 def test_the_corpus_keeps_the_robots_own_contacts_only_for_a_self_colliding_gait(self_collision):
     # cpggym's engines let the links pass through each other unless `sim.self_collision`;
     # MuJoCo replays a gait the same way.
-    model, _ = ce.mujoco_model(URDF.read_text(), 0.001)
-    names = [model.joint(model.actuator_trnid[i][0]).name for i in range(model.nu)]
-    stand = [ce.stand_angle(n) for n in names]
-    gait = {"name": "stand", "support": "none", "joints": [[n, a] for n, a in zip(names, stand)], "driven": len(names),
-            "friction": 1.0, "goals": [stand] * 2, "dt": 0.005, "self_collision": self_collision}
+    gait, _ = stand_gait(2, self_collision=self_collision)
     model2, _, _ = ce.gait_setup(URDF.read_text(), corpus_mujoco.DT, gait, 5)
     floor = model2.geom("floor").id
     robot = [g for g in range(model2.ngeom) if g != floor]

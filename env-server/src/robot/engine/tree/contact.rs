@@ -199,12 +199,25 @@ impl World {
         }
         let local = &mut ws.local;
         for _ in 0..self.params.contact.sweeps {
-            if patches.is_empty() {
-                sweep_runs(contact_runs, contacts, |c| c.body, &self.cols, acc, local, solve_contact);
-            } else {
-                sweep_patched(contact_runs, contacts, patches, &self.cols, acc, local);
-            }
-            sweep_runs(limit_runs, limits, |r| r.body, &self.cols, acc, local, solve_limit);
+            // Each run's points (their normals, and the friction of any point outside a
+            // patch), then its body's patch, if it has one, in the bound those normals now
+            // give. Runs and patches are both in body order.
+            let mut next = 0;
+            sweep_runs(contact_runs, contacts, |c| c.body, &self.cols, acc, local, |run, local| {
+                for c in run.iter_mut() {
+                    solve_contact(c, local);
+                }
+                if let Some(p) = patches.get_mut(next).filter(|p| p.body == run[0].body) {
+                    let normal = run.iter().filter(|c| c.in_patch).map(|c| c.impulse.z).sum();
+                    solve_patch(p, local, normal);
+                    next += 1;
+                }
+            });
+            sweep_runs(limit_runs, limits, |r| r.body, &self.cols, acc, local, |run, local| {
+                for r in run.iter_mut() {
+                    solve_limit(r, local);
+                }
+            });
         }
         ws.mass.solve_dl(acc);
         for (v, dv) in ws.nu.iter_mut().zip(acc.iter()) {
@@ -214,40 +227,13 @@ impl World {
 }
 
 /// One sweep over `runs` of `items`: each run's body columns gathered from `acc` into
-/// `local`, its items solved there in order, and the columns scattered back.
-fn sweep_runs<T>(runs: &[(usize, usize)], items: &mut [T], body: impl Fn(&T) -> usize, cols: &[Vec<usize>], acc: &mut [f64], local: &mut Vec<f64>, solve: impl Fn(&mut T, &mut [f64])) {
+/// `local`, the run solved there by `solve_run`, and the columns scattered back.
+fn sweep_runs<T>(runs: &[(usize, usize)], items: &mut [T], body: impl Fn(&T) -> usize, cols: &[Vec<usize>], acc: &mut [f64], local: &mut Vec<f64>, mut solve_run: impl FnMut(&mut [T], &mut [f64])) {
     for &(start, end) in runs {
         let cols = &cols[body(&items[start])];
         local.clear();
         local.extend(cols.iter().map(|&c| acc[c]));
-        for item in &mut items[start..end] {
-            solve(item, local);
-        }
-        for (&c, &x) in cols.iter().zip(local.iter()) {
-            acc[c] = x;
-        }
-    }
-}
-
-/// [`sweep_runs`] over contact runs with friction patches: each run's points (their
-/// normals, and the friction of any point outside the patch), then its body's patch in
-/// the bound their normals now give. Runs and patches are both in body order; a run
-/// without a patch has no corners on the ground.
-fn sweep_patched(runs: &[(usize, usize)], contacts: &mut [Contact], patches: &mut [Contact], cols: &[Vec<usize>], acc: &mut [f64], local: &mut Vec<f64>) {
-    let mut next = 0;
-    for &(start, end) in runs {
-        let body = contacts[start].body;
-        let cols = &cols[body];
-        local.clear();
-        local.extend(cols.iter().map(|&c| acc[c]));
-        for c in &mut contacts[start..end] {
-            solve_contact(c, local);
-        }
-        if let Some(p) = patches.get_mut(next).filter(|p| p.body == body) {
-            let normal = contacts[start..end].iter().filter(|c| c.in_patch).map(|c| c.impulse.z).sum();
-            solve_patch(p, local, normal);
-            next += 1;
-        }
+        solve_run(&mut items[start..end], local);
         for (&c, &x) in cols.iter().zip(local.iter()) {
             acc[c] = x;
         }
