@@ -281,6 +281,25 @@ fn solve_contact(c: &mut Contact, acc: &mut [f64]) {
     let normal = (c.impulse.z + (c.target - vn) * c.inv_diag.z).max(0.0);
     let dn = normal - c.impulse.z;
     c.impulse.z = normal;
+    if c.mu == 0.0 {
+        // No friction of its own (a corner whose friction is its body's patch, or a
+        // frictionless world): the friction rows could only hold zero, so skip them. The
+        // result is the same bits as solving them: a zero bound scales them to (signed)
+        // zero, which pushes nothing.
+        let (ix, iy) = (c.impulse.x, c.impulse.y);
+        c.impulse.x = 0.0;
+        c.impulse.y = 0.0;
+        for (a, y) in acc.iter_mut().zip(&c.y) {
+            if dn != 0.0 {
+                *a += dn * y.z;
+            }
+            if ix != 0.0 || iy != 0.0 {
+                *a -= ix * y.x;
+                *a -= iy * y.y;
+            }
+        }
+        return;
+    }
     // The normal's push and the friction rows' velocities in one pass: each column is
     // pushed before it is read, as two passes would.
     let (mut sx, mut sy) = ([0.0; 2], [0.0; 2]);
