@@ -15,7 +15,7 @@
 use super::workspace::{Contact, Limit, Pool, Workspace};
 use super::world::World;
 use crate::robot::engine::contact::{rectangle_mean_radius, TreeContact, TreeFriction};
-use rapier3d::glamx::DVec3;
+use rapier3d::glamx::{DMat3, DVec3};
 
 /// Runs of consecutive items on the same body, as (first, past the last).
 fn runs_of(bodies: impl Iterator<Item = usize>, runs: &mut Vec<(usize, usize)>) {
@@ -113,6 +113,10 @@ impl World {
             let d = c.y.iter().zip(&c.y_hat).fold(DVec3::ZERO, |s, (&a, &b)| s + a * b);
             c.inv_diag = DVec3::new(inv(d.x), inv(d.y), inv(d.z));
         }
+        for p in patches.iter_mut() {
+            let block = p.y.iter().zip(&p.y_hat).fold(DMat3::ZERO, |m, (y, h)| m + DMat3::from_cols(*y * h.x, *y * h.y, *y * h.z));
+            p.inv_block = patch_inverse(block, p.lever > 0.0, p.inv_diag);
+        }
         for r in limits.iter_mut() {
             let cols = &self.cols[r.body];
             r.free = r.y.iter().zip(cols).map(|(&j, &k)| j * nu_free[k]).sum();
@@ -122,27 +126,36 @@ impl World {
         }
     }
 
-    /// The friction patch of one body's run of contacts: a force at the centre of its box
-    /// corners on the ground and a twist about the vertical, their bound the corners'
-    /// normals summed ([`TreeFriction::Patch`]). The corners' own cones are emptied; a run
-    /// without corners (rod tips only) gets no patch.
+    /// The friction patch of one body's run of contacts: a force at the centre of
+    /// pressure of its box corners on the ground and a twist about the vertical, their
+    /// bound the corners' normals summed ([`TreeFriction::Patch`]). The corners' own cones
+    /// are emptied; a run without corners (rod tips only) gets no patch.
+    ///
+    /// Friction acts where the sole is pressed, so the centre and the spread are weighted
+    /// by each corner's normal impulse of the step before (the warm start's; equal weights
+    /// when none was loaded, or without a warm start). Unweighted, a sole rolling onto its
+    /// toes, its heel corners still within the margin but carrying nothing, kept a centre
+    /// mid-sole and the whole face's lever: it held twist about a point it no longer stood
+    /// on, and the uncoupled Table 1 network turned on its soles for 7 s where it tips
+    /// over its toes in 0.8 s on the corners, in rapier and in MuJoCo.
     fn build_patch(&self, run: &mut [Contact], patches: &mut Pool<Contact>, warm: bool) {
         let corners = || run.iter().filter(|c| c.in_patch);
         let n = corners().count();
         if n == 0 {
             return;
         }
-        let centre = corners().fold(DVec3::ZERO, |s, c| s + c.at) / n as f64;
+        let loaded: f64 = corners().map(|c| c.impulse.z.max(0.0)).sum();
+        let weight = |c: &Contact| if loaded > 0.0 { c.impulse.z.max(0.0) / loaded } else { 1.0 / n as f64 };
+        let centre = corners().fold(DVec3::ZERO, |s, c| s + c.at * weight(c));
         // The spread's principal half-extents: for a rectangle's corners the eigenvalues
         // of their horizontal covariance are the squared half sides, in any orientation.
         let (mut sxx, mut syy, mut sxy) = (0.0, 0.0, 0.0);
         for c in corners() {
-            let d = c.at - centre;
-            sxx += d.x * d.x;
-            syy += d.y * d.y;
-            sxy += d.x * d.y;
+            let (d, w) = (c.at - centre, weight(c));
+            sxx += w * d.x * d.x;
+            syy += w * d.y * d.y;
+            sxy += w * d.x * d.y;
         }
-        let (sxx, syy, sxy) = (sxx / n as f64, syy / n as f64, sxy / n as f64);
         let (mean, dev) = (0.5 * (sxx + syy), (0.25 * (sxx - syy).powi(2) + sxy * sxy).sqrt());
         let lever = rectangle_mean_radius((mean + dev).max(0.0).sqrt(), (mean - dev).max(0.0).sqrt());
         let (body, mu) = match corners().next() {
@@ -240,13 +253,37 @@ fn sweep_runs<T>(runs: &[(usize, usize)], items: &mut [T], body: impl Fn(&T) -> 
     }
 }
 
+/// The inverse of a patch's block of J M̃⁻¹ Jᵀ (force x, y and twist), or of its force
+/// rows alone when it holds no twist. A patch's three rows act on one body, and unless
+/// that body's centre of mass is over the patch a force there also turns it: solved one
+/// by one (a diagonal), the rows undo each other's work, and with the sweeps' budget the
+/// sole slips and turns where the closed form holds it. A block too ill-conditioned to
+/// invert (a degenerate body path) keeps the diagonal.
+fn patch_inverse(block: DMat3, twist: bool, diagonal: DVec3) -> DMat3 {
+    let scale = block.x_axis.x.abs().max(block.y_axis.y.abs()).max(block.z_axis.z.abs());
+    if twist {
+        let det = block.determinant();
+        if det.is_finite() && det.abs() > 1e-9 * scale.powi(3) {
+            return block.inverse();
+        }
+        return DMat3::from_diagonal(diagonal);
+    }
+    let (a, b, c) = (block.x_axis.x, block.y_axis.x, block.y_axis.y);
+    let det = a * c - b * b;
+    if det.is_finite() && det.abs() > 1e-9 * scale * scale {
+        DMat3::from_cols(DVec3::new(c, -b, 0.0) / det, DVec3::new(-b, a, 0.0) / det, DVec3::ZERO)
+    } else {
+        DMat3::from_diagonal(DVec3::new(diagonal.x, diagonal.y, 0.0))
+    }
+}
+
 /// One Gauss–Seidel update of a friction patch under the normal impulse `normal` of its
 /// points: force (x, y) and twist (z) each towards zero velocity, then projected into the
 /// elliptic limit surface |f|² + (τ/r)² ≤ (μN)² (a patch of no spread holds no twist).
 fn solve_patch(p: &mut Contact, acc: &mut [f64], normal: f64) {
     let s = p.y_hat.iter().zip(acc.iter()).fold(DVec3::ZERO, |s, (h, &a)| s + *h * a);
     let vel = p.free + s;
-    let mut i = p.impulse - vel * p.inv_diag;
+    let mut i = p.impulse - p.inv_block * vel;
     let limit = p.mu * normal;
     let twist = if p.lever > 0.0 { i.z / p.lever } else { 0.0 };
     let norm = (i.x * i.x + i.y * i.y + twist * twist).sqrt();

@@ -157,6 +157,10 @@ pub(super) struct Contact {
     pub(super) free: DVec3,
     /// 1 / (J M̃⁻¹ Jᵀ) of each row, = 1 / (y · ŷ).
     pub(super) inv_diag: DVec3,
+    /// A patch's whole (J M̃⁻¹ Jᵀ)⁻¹, its force and twist rows together (the force at a
+    /// point off the body's centre of mass turns it, so the rows are coupled); zero for a
+    /// point, whose rows go one by one.
+    pub(super) inv_block: DMat3,
     /// The least normal velocity.
     pub(super) target: f64,
     /// Friction coefficient.
@@ -167,7 +171,7 @@ pub(super) struct Contact {
 
 impl Contact {
     fn with_capacity(dofs: usize) -> Self {
-        Contact { body: 0, point: 0, at: DVec3::ZERO, lever: 0.0, in_patch: false, y: Vec::with_capacity(dofs), y_hat: Vec::with_capacity(dofs), free: DVec3::ZERO, inv_diag: DVec3::ZERO, target: 0.0, mu: 0.0, impulse: DVec3::ZERO }
+        Contact { body: 0, point: 0, at: DVec3::ZERO, lever: 0.0, in_patch: false, y: Vec::with_capacity(dofs), y_hat: Vec::with_capacity(dofs), free: DVec3::ZERO, inv_diag: DVec3::ZERO, inv_block: DMat3::ZERO, target: 0.0, mu: 0.0, impulse: DVec3::ZERO }
     }
 }
 
@@ -182,6 +186,7 @@ impl Pool<Contact> {
         c.in_patch = false;
         c.y.clear();
         c.y_hat.clear();
+        c.inv_block = DMat3::ZERO;
         c.target = target;
         c.mu = mu;
         c.impulse = impulse;
