@@ -36,7 +36,7 @@ const GENOME_KEYS: [&str; 7] = ["dof", "genome", "genome_ranges", "input_model",
 
 fn seed_env(path: &Path) -> Result<toml::Table> {
     let b = read_best(path)?;
-    let env = EnvConfig::from_toml(&b.env_config).map_err(|e| anyhow::anyhow!("env config in {}: {e}", path.display()))?;
+    let env = EnvConfig::from_recorded_toml(&b.env_config).map_err(|e| anyhow::anyhow!("env config in {}: {e}", path.display()))?;
     Ok(toml::Table::try_from(&env)?)
 }
 

@@ -23,7 +23,7 @@ use std::sync::Arc;
 /// time.
 pub fn load(best: &Path) -> Result<(BestGenome, EnvConfig)> {
     let b = read_best(best)?;
-    let mut cfg = EnvConfig::from_toml(&b.env_config).map_err(|e| anyhow::anyhow!("env config in {}: {e}", best.display()))?;
+    let mut cfg = EnvConfig::from_recorded_toml(&b.env_config).map_err(|e| anyhow::anyhow!("env config in {}: {e}", best.display()))?;
     cfg.mode = Mode::Cpg;
     // Evaluation sends genes as float32 (the protocol's arrays); round the same way.
     cfg.base_genome = b.genome.iter().map(|&g| g as f32 as f64).collect();

@@ -250,10 +250,10 @@ fn overrides_accept_the_kwargs_users_type() {
 fn a_nested_table_is_merged_into_the_one_it_lands_in_key_by_key() {
     // As a run config's `[env.sim.contact.tree]` arrives: the rest of `sim`, the preset's
     // rods among it, stays.
-    let t: toml::Table = toml::from_str("preset = \"bioloid18-rods4\"\n[sim.contact.tree]\nfriction = \"patch\"\nsweeps = 12\n[randomise]\nfriction = [0.9, 1.1]\n").unwrap();
+    let t: toml::Table = toml::from_str("preset = \"bioloid18-rods4\"\n[sim.contact.tree]\nfriction = \"points\"\nsweeps = 12\n[randomise]\nfriction = [0.9, 1.1]\n").unwrap();
     let c = EnvConfig::default().with_overrides(&t).unwrap();
     assert_eq!(c.sim.support, cpggym_env::robot::Support::Rods4);
-    assert_eq!(c.sim.contact.tree.friction, cpggym_env::robot::engine::contact::TreeFriction::Patch);
+    assert_eq!(c.sim.contact.tree.friction, cpggym_env::robot::engine::contact::TreeFriction::Points);
     assert_eq!(c.sim.contact.tree.sweeps, 12);
     assert_eq!(c.sim.contact.tree.baumgarte, 0.2);
     assert_eq!(c.randomise.friction, Some([0.9, 1.1]));
@@ -291,4 +291,29 @@ fn fitness_functions_follow_their_definitions() {
     // A one-legged gait scores below a symmetric one with the same progress.
     let one_leg = EpisodeSummary { contact_right: 20.0, contact_left: 0.0, ..s.clone() };
     assert!(Fitness::Gait.evaluate(&one_leg, &w) < Fitness::Gait.evaluate(&s, &w));
+}
+
+#[test]
+fn a_recorded_config_from_before_the_patch_default_replays_on_the_points_it_ran_on() {
+    use cpggym_env::robot::engine::contact::TreeFriction;
+    // A best.json's env_config is the whole config written out; one from before the key
+    // existed has a `[sim.contact.tree]` table without it, or no contact table at all.
+    let mut old = toml::Table::try_from(EnvConfig::default()).unwrap();
+    let tree = old["sim"]["contact"]["tree"].as_table().unwrap().clone();
+    let mut without = tree.clone();
+    without.remove("friction");
+    old["sim"].as_table_mut().unwrap()["contact"].as_table_mut().unwrap().insert("tree".into(), toml::Value::Table(without));
+    let text = toml::to_string(&old).unwrap();
+    assert_eq!(EnvConfig::from_recorded_toml(&text).unwrap().sim.contact.tree.friction, TreeFriction::Points);
+    // Read as a user's config, the same text takes today's default.
+    assert_eq!(EnvConfig::from_toml(&text).unwrap().sim.contact.tree.friction, TreeFriction::Patch);
+    old["sim"].as_table_mut().unwrap().remove("contact");
+    let text = toml::to_string(&old).unwrap();
+    assert_eq!(EnvConfig::from_recorded_toml(&text).unwrap().sim.contact.tree.friction, TreeFriction::Points);
+    // A recording that names its friction keeps it, and a bad one is still an error.
+    let now = toml::to_string(&EnvConfig::default()).unwrap();
+    assert_eq!(EnvConfig::from_recorded_toml(&now).unwrap().sim.contact.tree.friction, TreeFriction::Patch);
+    let bad = now.replace("friction = \"patch\"", "friction = \"patches\"");
+    assert!(EnvConfig::from_recorded_toml(&bad).unwrap_err().to_string().contains("patches"));
+    assert!(EnvConfig::from_recorded_toml("dof = 18\n[sim]\ncontact = 3\n").is_err());
 }

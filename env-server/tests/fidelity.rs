@@ -45,9 +45,11 @@ fn the_tree_engine_passes_every_case_of_its_own() {
     }
 }
 
-/// The tree's cases with `sweeps` Gauss–Seidel sweeps, warm-started or not.
-fn tree_cases_with(sweeps: usize, warm_start: bool) -> Vec<Case> {
+/// The tree's cases with `sweeps` Gauss–Seidel sweeps, warm-started or not, and
+/// `friction`.
+fn tree_cases_with(sweeps: usize, warm_start: bool, friction: TreeFriction) -> Vec<Case> {
     let mut contact = cpggym_env::robot::engine::ContactParams::default();
+    contact.tree.friction = friction;
     contact.tree.sweeps = sweeps;
     contact.tree.warm_start = warm_start;
     fidelity::ours_cases(Engine::Tree, SuiteEngine::Tree, &contact).unwrap().cases
@@ -59,9 +61,13 @@ fn a_sole_on_its_corners_holds_twice_the_twist_a_pressed_face_does_and_the_patch
     // the closed form's μN × 0.0312 m: the spin stops in 0.535 of the angle. The patch
     // puts the face's lever in the limit surface, and keeps every other case.
     let mut contact = cpggym_env::robot::engine::ContactParams::default();
+    contact.tree.friction = TreeFriction::Points;
     let points = fidelity::ours_cases(Engine::Tree, SuiteEngine::Tree, &contact).unwrap().cases;
     contact.tree.friction = TreeFriction::Patch;
     let patch = fidelity::ours_cases(Engine::Tree, SuiteEngine::Tree, &contact).unwrap().cases;
+    // The patch is the default: the suite's own tree is it.
+    let (default, _) = cases(Engine::Tree, SuiteEngine::Tree);
+    assert!(case(&default, "twist/stop-angle").pass);
     let (p, q) = (case(&points, "twist/stop-angle"), case(&patch, "twist/stop-angle"));
     assert!(!p.pass && (p.value / p.expected - 0.535).abs() < 0.03, "{p:?}");
     assert!(q.pass && (q.value / q.expected - 1.0).abs() < 0.05, "{q:?}");
@@ -77,17 +83,22 @@ fn a_sole_on_its_corners_holds_twice_the_twist_a_pressed_face_does_and_the_patch
 #[test]
 fn warm_started_sweeps_hold_a_box_on_the_incline_that_as_few_cold_ones_let_creep() {
     // Measured (docs/benchmarks.md): from zero each step, 4 sweeps let the box creep
-    // 1.45 mm down a slope it should stick to; from the last step's impulses 0.005 mm.
-    let (warm, cold) = (tree_cases_with(4, true), tree_cases_with(4, false));
+    // 1.45 mm down a slope it should stick to on its corners' cones; from the last step's
+    // impulses 0.005 mm. The patch, its four corners' friction in one block solved at
+    // once, holds it from zero too, warm-started better still.
+    let (warm, cold) = (tree_cases_with(4, true, TreeFriction::Points), tree_cases_with(4, false, TreeFriction::Points));
     let (w, c) = (case(&warm, "incline/stick-travel"), case(&cold, "incline/stick-travel"));
     assert!(w.pass && !c.pass, "warm {w:?}, cold {c:?}");
+    let (warm, cold) = (tree_cases_with(4, true, TreeFriction::Patch), tree_cases_with(4, false, TreeFriction::Patch));
+    let (w, c) = (case(&warm, "incline/stick-travel"), case(&cold, "incline/stick-travel"));
+    assert!(w.pass && c.pass && w.value < c.value, "warm {w:?}, cold {c:?}");
 }
 
 #[test]
 fn the_default_sweeps_give_the_converged_stand() {
     // The default (8 sweeps, warm-started) stands as 64 sweeps do: the solver has
     // converged, so the sweep count is a speed setting, not a contact model.
-    let (default, many) = (cases(Engine::Tree, SuiteEngine::Tree).0, tree_cases_with(64, true));
+    let (default, many) = (cases(Engine::Tree, SuiteEngine::Tree).0, tree_cases_with(64, true, TreeFriction::Patch));
     for name in ["standing/sag", "standing/tilt"] {
         let (a, b) = (case(&default, name).value, case(&many, name).value);
         assert!((a - b).abs() <= 0.02 * b.abs() + 1e-3, "{name}: {a} with the default, {b} with 64 sweeps");

@@ -287,10 +287,10 @@ macro_rules! in_each_engine {
 
 in_each_engine!(same_seed_and_config_give_the_same_bits, stands_ten_seconds_unsupported_holding_neutral, a_hard_push_makes_it_fall_and_the_fall_is_detected, a_gentle_push_is_absorbed, joints_never_leave_their_limits, servo_torque_saturates_at_the_configured_limit, servo_speed_is_limited, rods4_catch_every_random_genome, without_support_random_genomes_mostly_fall, arm_keeps_the_torso_in_the_sagittal_plane, physics_blow_up_ends_the_episode_with_an_error);
 
-/// The two engines are the same robot: on the fixed stand (no contacts) the same CPG
-/// drive gives the same joint trajectories to within rapier's own time-step error
-/// (docs/benchmarks.md: 0.028 rad against rapier at 1 kHz), and standing free both
-/// settle at the same height.
+/// The two engines are the same robot: on the fixed stand (the torso held at its
+/// standing height, the soles at most brushing the ground) the same CPG drive gives the
+/// same joint trajectories to within rapier's own time-step error (docs/benchmarks.md:
+/// 0.028 rad against rapier at 1 kHz), and standing free both settle at the same height.
 #[test]
 fn the_engines_agree_where_there_are_no_contacts() {
     let traj = |engine: Engine| {

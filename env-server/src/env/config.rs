@@ -151,6 +151,28 @@ impl EnvConfig {
         Ok(cfg)
     }
 
+    /// Parses the config a run recorded with its result (a `best.json`'s `env_config`,
+    /// the whole config written out), so that it replays as it ran: keys whose default
+    /// has changed since are filled with the value every recording before them ran on.
+    /// Only `sim.contact.tree.friction` so far, `points` until session 14 made the patch
+    /// the default. A config a user writes (a run config, a preset) is read by
+    /// [`EnvConfig::from_toml`], where an unset key takes today's default.
+    pub fn from_recorded_toml(text: &str) -> Result<Self, ConfigError> {
+        let mut doc: toml::Table = toml::from_str(text)?;
+        let tree = ["sim", "contact", "tree"].iter().try_fold(&mut doc, |t, k| {
+            match t.entry(k.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new())) {
+                toml::Value::Table(inner) => Some(inner),
+                _ => None,
+            }
+        });
+        if let Some(tree) = tree {
+            tree.entry("friction").or_insert_with(|| toml::Value::String("points".into()));
+        }
+        let cfg: Self = doc.try_into()?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
     /// Reads a TOML file.
     pub fn from_file(path: &std::path::Path) -> Result<Self, ConfigError> {
         let text = std::fs::read_to_string(path).map_err(|e| ConfigError::document(format!("reading {}: {e}", path.display())))?;

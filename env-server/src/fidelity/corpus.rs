@@ -102,7 +102,7 @@ pub fn load_best(file: &Path, name: &str) -> Result<Gait, FidelityError> {
         .map_err(|e| corpus_error(format!("reading {}: {e}", file.display())))?;
     let best: Best = serde_json::from_str(&text)
         .map_err(|e| corpus_error(format!("{}: not a best.json: {e}", file.display())))?;
-    let cfg = EnvConfig::from_toml(&best.env_config)
+    let cfg = EnvConfig::from_recorded_toml(&best.env_config)
         .map_err(|e| corpus_error(format!("{}: env config: {e}", file.display())))?;
     Ok(Gait {
         name: name.to_string(),

@@ -94,17 +94,20 @@ impl Default for RapierContact {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum TreeFriction {
-    /// A Coulomb cone at every point (the default). A face flat on its four corners then
-    /// holds μN times its half-diagonal of twist, 1.87× the uniformly pressed 6 × 10 cm
-    /// sole's (the suite's `twist/stop-angle`).
-    #[default]
+    /// A Coulomb cone at every point (the default until session 14, and what every gait
+    /// recorded before then ran on). A face flat on its four corners then holds μN times
+    /// its half-diagonal of twist, 1.87× the uniformly pressed 6 × 10 cm sole's, and fails
+    /// the suite's `twist/stop-angle`.
     Points,
-    /// One friction patch per body, at the centre of its points on the ground: a force
-    /// and a twist in one elliptic limit surface, |f|² + (τ/r)² ≤ (μN)², with N the
-    /// points' normal impulses summed and r the twist lever of a uniformly pressed
-    /// rectangle of the points' spread ([`rectangle_mean_radius`] of the square roots of
-    /// their horizontal covariance's eigenvalues: exact for a rectangle's corners, a
-    /// quarter of the length for an edge's two, none for a single point).
+    /// One friction patch per body (the default), at the centre of pressure of its points
+    /// on the ground: a force and a twist in one elliptic limit surface,
+    /// |f|² + (τ/r)² ≤ (μN)², with N the points' normal impulses summed and r the twist
+    /// lever of a uniformly pressed rectangle of the points' spread
+    /// ([`rectangle_mean_radius`] of the square roots of their horizontal covariance's
+    /// eigenvalues: exact for a rectangle's evenly loaded corners, a quarter of the length
+    /// for an edge's two, none for a single point). The centre and the covariance weight
+    /// each point by its normal impulse of the step before.
+    #[default]
     Patch,
 }
 
@@ -139,7 +142,10 @@ pub struct TreeContact {
     /// Start each step's sweeps from the impulses the same contact points and limits
     /// carried in the step before. Default true.
     pub warm_start: bool,
-    /// Friction at every point, or one patch per body. Default `points`.
+    /// One friction patch per body, or friction at every point. Default `patch`, the one
+    /// model of ours or MuJoCo's that passes every closed-form case of the suite. A
+    /// recorded config without the key (a `best.json` from before it existed) replays on
+    /// `points`, as it ran: see [`crate::env::EnvConfig::from_recorded_toml`].
     pub friction: TreeFriction,
 }
 
@@ -152,7 +158,7 @@ impl Default for TreeContact {
             margin: 0.002,
             sweeps: 8,
             warm_start: true,
-            friction: TreeFriction::Points,
+            friction: TreeFriction::Patch,
         }
     }
 }
@@ -231,12 +237,12 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_tree_friction_reads_from_toml_and_an_old_table_keeps_the_points() {
-        let patch: ContactParams = toml::from_str("[tree]\nfriction = \"patch\"\n").expect("patch");
-        assert_eq!(patch.tree.friction, TreeFriction::Patch);
-        // A table written before the key existed (every recorded run's) replays as it ran.
-        let old: ContactParams = toml::from_str("[tree]\nsweeps = 16\n").expect("old");
-        assert_eq!(old.tree.friction, TreeFriction::Points);
+    fn the_tree_friction_reads_from_toml_and_defaults_to_the_patch() {
+        let points: ContactParams = toml::from_str("[tree]\nfriction = \"points\"\n").expect("points");
+        assert_eq!(points.tree.friction, TreeFriction::Points);
+        let unset: ContactParams = toml::from_str("[tree]\nsweeps = 16\n").expect("unset");
+        assert_eq!(unset.tree.friction, TreeFriction::Patch);
+        assert_eq!(ContactParams::default().tree.friction, TreeFriction::Patch);
         let err = toml::from_str::<ContactParams>("[tree]\nfriction = \"patches\"\n").unwrap_err().to_string();
         assert!(err.contains("patches") && err.contains("points"), "{err}");
     }
