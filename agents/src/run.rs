@@ -61,6 +61,27 @@ impl RunConfig {
         Ok(cfg)
     }
 
+    /// Pins the settings whose default has changed since `recorded` (the whole env config
+    /// a run wrote out with its best) was written, so that a run started before the
+    /// change resumes in the world it started in: a config that leaves such a setting to
+    /// the default would otherwise continue under the new one. Only the tree's
+    /// `sim.contact.tree.friction` so far (`points` until session 14); a run that set it
+    /// keeps what it set.
+    pub fn keep_recorded_defaults(&mut self, recorded: &str) -> Result<()> {
+        let then = EnvConfig::from_recorded_toml(recorded).map_err(|e| anyhow::anyhow!("{e}"))?;
+        let now = self.env_config()?;
+        if now.sim.contact.tree.friction != then.sim.contact.tree.friction {
+            let has_key = toml::from_str::<toml::Table>(recorded)
+                .ok()
+                .and_then(|t| t.get("sim")?.get("contact")?.get("tree")?.get("friction").cloned())
+                .is_some();
+            if !has_key {
+                self.env.insert("sim.contact.tree.friction".into(), toml::Value::try_from(then.sim.contact.tree.friction)?);
+            }
+        }
+        Ok(())
+    }
+
     /// Checks the GA and env sections, the env in every engine robust scoring runs.
     pub fn validate(&self) -> Result<()> {
         self.ga.validate()?;
@@ -252,8 +273,11 @@ impl Run {
         adjust(&mut cfg);
         let text = std::fs::read_to_string(dir.join("checkpoint.json")).with_context(|| format!("no checkpoint in {}", dir.display()))?;
         let state: GaState = serde_json::from_str(&text).context("checkpoint.json is damaged")?;
-        let evaluator = cfg.evaluator()?;
         let last_best = read_best(&dir.join("best.json")).ok();
+        if let Some(b) = &last_best {
+            cfg.keep_recorded_defaults(&b.env_config).with_context(|| format!("the env config in {}", dir.join("best.json").display()))?;
+        }
+        let evaluator = cfg.evaluator()?;
         Ok(Self { dir: dir.to_path_buf(), cfg, state, evaluator, last_best, budget_spent: None })
     }
 

@@ -329,3 +329,24 @@ fn a_server_with_a_token_serves_the_ga_that_sends_it_and_refuses_the_one_that_do
     let cfg = std::fs::read_to_string(with.join("config.toml")).unwrap();
     assert!(!cfg.contains("s3cret"), "the token stays out of the run folder: {cfg}");
 }
+
+#[test]
+fn a_run_started_before_the_patch_default_resumes_on_the_corners_it_started_on() {
+    use cpggym_agents::run::RunConfig;
+    use cpggym_env::robot::engine::contact::TreeFriction;
+    let mut env = toml::Table::new();
+    env.insert("engine".into(), toml::Value::String("tree".into()));
+    let fresh = RunConfig { preset: "bioloid18-rods4".into(), env, ..Default::default() };
+    let recorded_now = toml::to_string(&fresh.env_config().unwrap()).unwrap();
+    assert!(recorded_now.contains("friction = \"patch\""), "{recorded_now}");
+    // Its best.json from before the key: the same config written out without it.
+    let recorded_then = recorded_now.replace("friction = \"patch\"\n", "");
+    let mut old = fresh.clone();
+    old.keep_recorded_defaults(&recorded_then).unwrap();
+    assert_eq!(old.env_config().unwrap().sim.contact.tree.friction, TreeFriction::Points);
+    // A run recorded since keeps today's default, and a damaged record is an error.
+    let mut new = fresh.clone();
+    new.keep_recorded_defaults(&recorded_now).unwrap();
+    assert_eq!(new.env, fresh.env);
+    assert!(fresh.clone().keep_recorded_defaults("dof = \"eighteen\"\n").is_err());
+}
