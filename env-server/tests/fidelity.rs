@@ -218,6 +218,8 @@ fn the_cli_prints_the_json_cases_and_no_corpus_unless_asked() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON on stdout");
     assert!(v["corpus"].is_null());
+    // The contact settings the figures were measured with: the tree's default patch.
+    assert_eq!(v["contact"]["tree"]["friction"], "patch", "{}", v["contact"]);
     let cases = v["cases"].as_array().expect("cases");
     assert_eq!(cases.len(), 16);
     for c in cases {

@@ -76,13 +76,20 @@ pub fn run(a: FidelityArgs) -> Result<()> {
         eprintln!("fidelity: {note}");
     }
     if a.json {
-        let out = serde_json::json!({"cases": report.cases, "corpus": corpus});
+        // Our engines' contact settings: the tree's friction model is part of what a
+        // figure was measured in.
+        let out = serde_json::json!({"contact": contact, "cases": report.cases, "corpus": corpus});
         println!(
             "{}",
             serde_json::to_string_pretty(&out).context("writing the JSON")?
         );
         return Ok(());
     }
+    println!(
+        "contact: tree friction {}, rapier friction {} (sim.contact)",
+        format!("{:?}", contact.tree.friction).to_lowercase(),
+        format!("{:?}", contact.rapier.friction_model).to_lowercase()
+    );
     if !a.corpus_only {
         println!(
             "{:<24} {:<7} {:>10} {:>10} {:>10} {:<5} result",
