@@ -1,5 +1,6 @@
 """python -m cpggym.compare: bad input, the server's budget, a tiny end-to-end comparison
 of every contender, and resuming after a kill."""
+import dataclasses
 import json
 import os
 import signal
@@ -49,6 +50,7 @@ def without_cost(summary):
     (["--task", "bioloid3-moon", "--budget-sim-seconds", "10"], "unknown task 'bioloid3-moon': choose one of bioloid8-arm, bioloid18-rods4, bioloid18-free"),
     (["--budget-sim-seconds", "0"], "--budget-sim-seconds must be positive"),
     (["--budget-sim-seconds", "-5"], "--budget-sim-seconds must be positive"),
+    (["--tree-friction", "corners", "--budget-sim-seconds", "10"], "unknown tree friction 'corners': choose one of patch, points"),
 ])
 def test_bad_input_gets_the_valid_choices(tmp_path, args, expect):
     p = compare(tmp_path / "c", *args, check=False)
@@ -209,3 +211,22 @@ def test_other_settings_in_the_same_folder_are_refused(tiny):
     out, _ = tiny
     p = compare(out, "--seeds", "1", "--budget-sim-seconds", str(BUDGET * 2), check=False)
     assert p.returncode == 2 and "holds a comparison with other settings" in p.stderr, p.stderr
+
+
+def test_the_tree_friction_reaches_the_env_and_an_older_folder_ran_on_the_corners(tmp_path):
+    sys.path.insert(0, PY_PATH)
+    from cpggym.compare.__main__ import SETTINGS, check_settings
+    from cpggym.compare.tasks import make_task
+    assert make_task("bioloid8-arm").kwargs("gait")["sim.contact.tree.friction"] == "patch"
+    assert make_task("bioloid8-arm", tree_friction="points").kwargs("cpg")["sim.contact.tree.friction"] == "points"
+    assert "sim.contact.tree.friction" not in make_task("bioloid8-arm", engine="rapier").kwargs("gait")
+    # A comparison.json written before the setting: its task has no tree_friction.
+    task = dataclasses.asdict(make_task("bioloid8-arm", tree_friction="points"))
+    settings = {"task": task, "budget_sim_seconds": 10.0, "workers_per_run": 1, "eval_episodes": 1}
+    old = json.loads(json.dumps(settings))
+    del old["task"]["tree_friction"]
+    (tmp_path / SETTINGS).write_text(json.dumps(old))
+    assert check_settings(tmp_path, settings) is None
+    patch = dict(settings, task=dict(task, tree_friction="patch"))
+    why = check_settings(tmp_path, patch)
+    assert why and "points" in why and "patch" in why, why

@@ -33,6 +33,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--engine", default="tree", help=f"one of {', '.join(ENGINES)}")
     p.add_argument("--fitness", default="distance_x_min_height", help=f"the one objective, of {', '.join(FITNESSES)}")
     p.add_argument("--episode-seconds", type=float, default=None, help="episode length (default: the env's 20 s)")
+    p.add_argument("--tree-friction", default="patch",
+                   help="the tree's friction: patch (its default) or points (its corners, as every comparison before session 14)")
     p.add_argument("--reset-noise", type=float, default=0.0,
                    help="the env's reset_noise (default 0: every start the same, so held-out seeds replay it)")
     p.add_argument("--workers-per-run", type=int, default=1, help="server worker threads of every run (default 1)")
@@ -49,7 +51,7 @@ def specs_from(args: argparse.Namespace, p: argparse.ArgumentParser) -> List[Run
     """The runs the arguments ask for, checked; a bad value exits with the valid choices."""
     try:
         algorithms = parse_algorithms(args.algorithms)
-        task = make_task(args.task, args.engine, args.fitness, args.episode_seconds, args.reset_noise)
+        task = make_task(args.task, args.engine, args.fitness, args.episode_seconds, args.reset_noise, args.tree_friction)
     except ValueError as e:
         p.error(str(e))
     if not args.budget_sim_seconds > 0:
@@ -69,6 +71,9 @@ def check_settings(out: Path, settings: dict) -> Optional[str]:
     if not p.is_file():
         return None
     old = json.loads(p.read_text())
+    # A comparison from before the tree's friction was a setting ran on its corners.
+    if isinstance(old.get("task"), dict):
+        old["task"].setdefault("tree_friction", "points")
     if old != settings:
         diff = ", ".join(f"{k}: {old.get(k)!r} there, {v!r} now" for k, v in settings.items() if old.get(k) != v)
         return f"{out} holds a comparison with other settings ({diff}): rerun with those, or pick another --out"

@@ -85,7 +85,8 @@ def _fmt(x, nd=4):
 def markdown(s: Dict[str, Any]) -> str:
     """The summary's tables as Markdown."""
     t = s["task"]
-    lines = [f"# Comparison on `{t['preset']}` ({t['engine']} engine, fitness `{t['fitness']}`)", "",
+    engine = f"{t['engine']} engine" + (f", {t['tree_friction']} friction" if t["engine"] == "tree" and "tree_friction" in t else "")
+    lines = [f"# Comparison on `{t['preset']}` ({engine}, fitness `{t['fitness']}`)", "",
              f"Budget {s['budget_sim_seconds']:g} simulated seconds per run, counted by the server; "
              f"{s['workers_per_run']} worker(s) per run. Score: {s['score']}.", "",
              "| algorithm | seeds | IQM [95 % CI] | mean [95 % CI] | failed | sim-s used (max) | env steps (median) | wall s (median) | CPU s (median) | server compute s (median) |",

@@ -10,6 +10,9 @@ from typing import Any, Dict, Optional
 TASKS = ("bioloid8-arm", "bioloid18-rods4", "bioloid18-free")
 FITNESSES = ("distance_x_min_height", "gait", "forward_distance")
 ENGINES = ("tree", "rapier")
+# The tree's friction (`sim.contact.tree.friction`): its default since session 14, the
+# patch, or the corners every comparison before then ran on.
+TREE_FRICTIONS = ("patch", "points")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -30,6 +33,8 @@ class Task:
     # The env's `reset_noise` (0, the presets': every reset is the same start, and the
     # held-out evaluation seeds then replay the search's episode).
     reset_noise: float = 0.0
+    # The tree's friction model; rapier ignores it.
+    tree_friction: str = "patch"
 
     @property
     def name(self) -> str:
@@ -44,11 +49,14 @@ class Task:
             kw["genome"] = self.genome
         if self.reset_noise:
             kw["reset_noise"] = self.reset_noise
+        if self.engine == "tree":
+            kw["sim.contact.tree.friction"] = self.tree_friction
         return kw
 
 
 def make_task(preset: str, engine: str = "tree", fitness: str = "distance_x_min_height",
-              episode_seconds: Optional[float] = None, reset_noise: float = 0.0) -> Task:
+              episode_seconds: Optional[float] = None, reset_noise: float = 0.0,
+              tree_friction: str = "patch") -> Task:
     """A checked task; a bad name gets an error listing the valid choices."""
     if preset not in TASKS:
         raise ValueError(f"unknown task {preset!r}: choose one of {', '.join(TASKS)}")
@@ -58,7 +66,9 @@ def make_task(preset: str, engine: str = "tree", fitness: str = "distance_x_min_
         raise ValueError(f"unknown fitness {fitness!r}: choose one of {', '.join(FITNESSES)}")
     if not 0 <= reset_noise <= 0.5:  # the env's own range (env/config.rs)
         raise ValueError(f"reset noise must be in [0, 0.5], got {reset_noise}")
-    t = Task(preset=preset, engine=engine, fitness=fitness, reset_noise=float(reset_noise))
+    if tree_friction not in TREE_FRICTIONS:
+        raise ValueError(f"unknown tree friction {tree_friction!r}: choose one of {', '.join(TREE_FRICTIONS)}")
+    t = Task(preset=preset, engine=engine, fitness=fitness, reset_noise=float(reset_noise), tree_friction=tree_friction)
     if episode_seconds is not None:
         if not (episode_seconds > 0):
             raise ValueError(f"episode seconds must be positive, got {episode_seconds}")
