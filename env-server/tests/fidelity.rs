@@ -74,7 +74,8 @@ fn a_sole_on_its_corners_holds_twice_the_twist_a_pressed_face_does_and_the_patch
     for c in &patch {
         assert!(c.pass, "{c:?}");
     }
-    // rapier's twist limit is its points' too (μ Σ N·d in its simplified friction).
+    // rapier's twist limit is its points' too (μ Σ N·d in its simplified friction for a
+    // lone body; a multibody link's friction acts at each point).
     let (rapier, _) = cases(Engine::Rapier, SuiteEngine::Rapier);
     let r = case(&rapier, "twist/stop-angle");
     assert!(!r.pass && r.value / r.expected < 0.6, "{r:?}");
