@@ -62,22 +62,14 @@ impl RunConfig {
     }
 
     /// Pins the settings whose default has changed since `recorded` (the whole env config
-    /// a run wrote out with its best) was written, so that a run started before the
-    /// change resumes in the world it started in: a config that leaves such a setting to
-    /// the default would otherwise continue under the new one. Only the tree's
-    /// `sim.contact.tree.friction` so far (`points` until session 14); a run that set it
-    /// keeps what it set.
+    /// a run wrote out with its best) was written ([`EnvConfig::recorded_defaults`]), so
+    /// that a run started before the change resumes in the world it started in: a config
+    /// that leaves such a setting to the default would otherwise continue under the new
+    /// one.
     pub fn keep_recorded_defaults(&mut self, recorded: &str) -> Result<()> {
-        let then = EnvConfig::from_recorded_toml(recorded).map_err(|e| anyhow::anyhow!("{e}"))?;
-        let now = self.env_config()?;
-        if now.sim.contact.tree.friction != then.sim.contact.tree.friction {
-            let has_key = toml::from_str::<toml::Table>(recorded)
-                .ok()
-                .and_then(|t| t.get("sim")?.get("contact")?.get("tree")?.get("friction").cloned())
-                .is_some();
-            if !has_key {
-                self.env.insert("sim.contact.tree.friction".into(), toml::Value::try_from(then.sim.contact.tree.friction)?);
-            }
+        EnvConfig::from_recorded_toml(recorded).map_err(|e| anyhow::anyhow!("{e}"))?;
+        for (key, then) in EnvConfig::recorded_defaults(recorded).map_err(|e| anyhow::anyhow!("{e}"))? {
+            self.env.insert(key.into(), then);
         }
         Ok(())
     }

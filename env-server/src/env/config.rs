@@ -104,6 +104,11 @@ impl Default for EnvConfig {
     }
 }
 
+/// Settings whose default has changed, each with the value every config recorded before
+/// the change ran on: `sim.contact.tree.friction` was `points` until session 14 made the
+/// patch the default.
+pub const CHANGED_DEFAULTS: [(&str, &str); 1] = [("sim.contact.tree.friction", "points")];
+
 /// Sets `value` at `leaf` of `t`, `key` its dotted name for errors. A table into a table
 /// goes key by key, each checked as a dotted key would be, so that a partial table
 /// (`[env.sim.contact.tree]` in a run config) keeps the rest of what it lands in; anything
@@ -152,25 +157,26 @@ impl EnvConfig {
     }
 
     /// Parses the config a run recorded with its result (a `best.json`'s `env_config`,
-    /// the whole config written out), so that it replays as it ran: keys whose default
-    /// has changed since are filled with the value every recording before them ran on.
-    /// Only `sim.contact.tree.friction` so far, `points` until session 14 made the patch
-    /// the default. A config a user writes (a run config, a preset) is read by
-    /// [`EnvConfig::from_toml`], where an unset key takes today's default.
+    /// the whole config written out), so that it replays as it ran: the changed defaults
+    /// it lacks ([`EnvConfig::recorded_defaults`]) are set to the values it ran on. A config
+    /// a user writes (a run config, a preset) is read by [`EnvConfig::from_toml`], where an
+    /// unset key takes today's default.
     pub fn from_recorded_toml(text: &str) -> Result<Self, ConfigError> {
-        let mut doc: toml::Table = toml::from_str(text)?;
-        let tree = ["sim", "contact", "tree"].iter().try_fold(&mut doc, |t, k| {
-            match t.entry(k.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new())) {
-                toml::Value::Table(inner) => Some(inner),
-                _ => None,
-            }
-        });
-        if let Some(tree) = tree {
-            tree.entry("friction").or_insert_with(|| toml::Value::String("points".into()));
-        }
-        let cfg: Self = doc.try_into()?;
-        cfg.validate()?;
-        Ok(cfg)
+        let pins: toml::Table = Self::recorded_defaults(text)?.into_iter().map(|(k, v)| (k.to_string(), v)).collect();
+        Self::from_toml(text)?.with_overrides(&pins)
+    }
+
+    /// The settings a recorded config (the whole config written out) ran on that today's
+    /// defaults would change: every key of [`CHANGED_DEFAULTS`] it lacks, which it must then
+    /// predate, as (dotted key, the value it ran on).
+    pub fn recorded_defaults(text: &str) -> Result<Vec<(&'static str, toml::Value)>, ConfigError> {
+        let doc: toml::Table = toml::from_str(text)?;
+        let has = |dotted: &str| {
+            let mut parts = dotted.split('.');
+            let first = parts.next().and_then(|k| doc.get(k));
+            parts.try_fold(first, |v, k| Some(v?.get(k))).flatten().is_some()
+        };
+        Ok(CHANGED_DEFAULTS.iter().filter(|(key, _)| !has(key)).map(|(key, then)| (*key, toml::Value::String(then.to_string()))).collect())
     }
 
     /// Reads a TOML file.

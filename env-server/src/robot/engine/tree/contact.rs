@@ -140,10 +140,8 @@ impl World {
     /// over its toes in 0.8 s on the corners, in rapier and in MuJoCo.
     fn build_patch(&self, run: &mut [Contact], patches: &mut Pool<Contact>, warm: bool) {
         let corners = || run.iter().filter(|c| c.in_patch);
+        let Some((body, mu)) = corners().next().map(|c| (c.body, c.mu)) else { return };
         let n = corners().count();
-        if n == 0 {
-            return;
-        }
         let loaded: f64 = corners().map(|c| c.impulse.z.max(0.0)).sum();
         let weight = |c: &Contact| if loaded > 0.0 { c.impulse.z.max(0.0) / loaded } else { 1.0 / n as f64 };
         let centre = corners().fold(DVec3::ZERO, |s, c| s + c.at * weight(c));
@@ -158,10 +156,6 @@ impl World {
         }
         let (mean, dev) = (0.5 * (sxx + syy), (0.25 * (sxx - syy).powi(2) + sxy * sxy).sqrt());
         let lever = rectangle_mean_radius((mean + dev).max(0.0).sqrt(), (mean - dev).max(0.0).sqrt());
-        let (body, mu) = match corners().next() {
-            Some(c) => (c.body, c.mu),
-            None => return,
-        };
         for c in run.iter_mut().filter(|c| c.in_patch) {
             c.mu = 0.0;
         }
