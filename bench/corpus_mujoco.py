@@ -50,13 +50,13 @@ def foot_contacts(model, data, floor, feet):
     return [bool(np.any(((g1 == floor) & (b2 == f)) | ((g2 == floor) & (b1 == f)))) for f in feet]
 
 
-def replay(urdf_text, g):
+def replay(urdf_text, g, step=DT):
     """One gait to its end or its fall: the outcome, with the episode's summary as
     cpggym's environment accumulates it (env-server/src/env/mod.rs: once per gait step,
     the energy on every MuJoCo step), so that cpggym-ga can score MuJoCo's episode with
     its own fitness function."""
-    sub = max(1, round(g["dt"] / DT))
-    model, data, table = gait_setup(urdf_text, DT, g, sub)
+    sub = max(1, round(g["dt"] / step))
+    model, data, table = gait_setup(urdf_text, step, g, sub)
     torso = int(model.jnt_bodyid[0])
     floor = model.geom("floor").id
     feet = [model.body("r_foot").id, model.body("l_foot").id]
@@ -72,7 +72,7 @@ def replay(urdf_text, g):
         for i in range(sub):
             data.ctrl[:] = table[k * sub + i]
             mujoco.mj_step(model, data)
-            s["energy"] += float(np.abs(data.actuator_force * data.qvel[dof]).sum()) * DT
+            s["energy"] += float(np.abs(data.actuator_force * data.qvel[dof]).sum()) * step
         z, tilt, x = torso_state(data, torso)
         s["duration"] = (k + 1) * dt
         s["final_forward"] = x - x0
@@ -92,7 +92,13 @@ def replay(urdf_text, g):
 def main():
     req = json.load(sys.stdin)
     text = open(req["urdf"]).read()
-    json.dump({"version": mujoco.__version__, "outcomes": [replay(text, g) for g in req["gaits"]]}, sys.stdout)
+    # A finer step than the suite's (`mujoco_dt`) is how the corpus's noise floor asks
+    # MuJoCo for the same physics computed another way.
+    step = req.get("mujoco_dt") or DT
+    if not 0.0 < step <= DT:
+        sys.exit(f"mujoco_dt must be in (0, {DT}] s, got {step}")
+    json.dump({"version": mujoco.__version__, "step": step, "outcomes": [replay(text, g, step) for g in req["gaits"]]},
+              sys.stdout)
 
 
 if __name__ == "__main__":

@@ -1,8 +1,13 @@
 #!/usr/bin/env bash
 # Evolves the `evolved/` gaits of the gait corpus (data/corpus/corpus.toml): short GA runs
 # at several CPG gains, in both of our engines, free-standing and on the support arm, some
-# seeded with the uncoupled Table 1 network. Deterministic (fixed GA seeds): rerunning it
-# writes the same files. About 15 CPU-minutes.
+# seeded with the uncoupled Table 1 network. Deterministic (fixed GA seeds): the same code
+# writes the same files. The files in evolved/ were written in session 9, and the engines
+# have changed since (the tree's solver in issue 16, its friction in session 14), so a rerun today
+# evolves other gaits: the corpus keeps the recorded ones. About 15 CPU-minutes.
+#
+# `scripts/corpus.sh robust` evolves only the `robust/` gaits (session 15, below), about
+# 10 CPU-minutes; `scripts/corpus.sh` evolves both sets.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 source scripts/env.sh
@@ -19,6 +24,9 @@ evolve() { # name preset engine gain seed [extra args]
   cp "$WORK/$name/best.json" "$OUT/$name.json"
   echo "$name: $(grep -o '"fitness": [-0-9.e]*' "$OUT/$name.json" | head -1)"
 }
+PART="${1:-all}"
+case "$PART" in all|robust) ;; *) echo "usage: scripts/corpus.sh [all|robust]" >&2; exit 2 ;; esac
+if [ "$PART" = all ]; then
 for gain in 0.1 0.15 0.25; do
   for seed in 1 2; do
     evolve "free18-tree-g$gain-s$seed" bioloid18-free tree "$gain" "$seed"
@@ -33,5 +41,47 @@ done
 for gain in 0.1 0.15 0.2; do
   for seed in 1 2 3; do
     GENS=24 evolve "free18-tree-seeded-long-g$gain-s$seed" bioloid18-free tree "$gain" "$seed" --seed-genome docs/runs/zero-weights-18dof.json
+  done
+done
+fi
+
+# Gaits that do not sit on an edge in the engine they were evolved in (session 15): the GA
+# around the uncoupled network, each genome scored by its worst of three worlds of ground
+# friction drawn from [0.8, 1.2], in one engine only (so nothing selects for agreement
+# between engines). Most GA bests above stand in one world only: an engine computed more
+# finely (`fidelity --corpus-self`) moves a third of their distances past the corpus's
+# tolerance, so agreement between engines on them is bounded by how they agree with
+# themselves. Friction is the one world parameter MuJoCo's replay is given.
+robust() { # name engine gain seed
+  local name=$1 engine=$2 gain=$3 seed=$4
+  rm -rf "$WORK/robust-$name"
+  cat > "$WORK/robust-$name.toml" <<TOML
+preset = "bioloid18-free"
+seed_genomes = ["docs/runs/zero-weights-18dof.json"]
+[env]
+genome = "weights"
+engine = "$engine"
+gain = $gain
+[env.randomise]
+friction = [0.8, 1.2]
+[ga]
+population = 16
+generations = 12
+seed = $seed
+[ga.robust]
+engines = ["$engine"]
+worlds = 3
+score = "min"
+TOML
+  "$GA" evolve --config "$WORK/robust-$name.toml" --out "$WORK/robust-$name" > "$WORK/robust-$name.log"
+  mkdir -p data/corpus/robust
+  cp "$WORK/robust-$name/best.json" "data/corpus/robust/$name.json"
+  echo "robust/$name: $(grep -o '"fitness": [-0-9.e]*' "data/corpus/robust/$name.json" | head -1)"
+}
+for gain in 0.1 0.15 0.2; do
+  for engine in tree rapier; do
+    for seed in 1 2; do
+      robust "free18-$engine-g$gain-s$seed" "$engine" "$gain" "$seed"
+    done
   done
 done

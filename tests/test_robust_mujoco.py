@@ -123,3 +123,27 @@ def test_the_corpus_keeps_the_robots_own_contacts_only_for_a_self_colliding_gait
     # A pair of robot geoms can touch if one's contype meets the other's conaffinity.
     meets = any(model2.geom_contype[a] & model2.geom_conaffinity[b] for a in robot for b in robot if a != b)
     assert meets == self_collision
+
+
+def test_the_corpus_script_replays_at_the_step_it_is_asked_for():
+    # `fidelity --corpus-self` asks for half the suite's step: the same stand, computed
+    # twice as finely, and the script says which step it ran.
+    gait, _ = stand_gait(40, fall_height_fraction=0.6, fall_tilt_deg=50.0)
+    request = {"urdf": str(URDF), "gaits": [gait]}
+    script = str(ROOT / "bench" / "corpus_mujoco.py")
+
+    def ask(**extra):
+        done = subprocess.run([sys.executable, script], input=json.dumps({**request, **extra}), capture_output=True,
+                              text=True, timeout=120)
+        return done
+
+    coarse, fine = ask(), ask(mujoco_dt=corpus_mujoco.DT / 2)
+    assert coarse.returncode == 0 and fine.returncode == 0, coarse.stderr + fine.stderr
+    a, b = json.loads(coarse.stdout), json.loads(fine.stdout)
+    assert (a["step"], b["step"]) == (corpus_mujoco.DT, corpus_mujoco.DT / 2)
+    assert not a["outcomes"][0]["fell"] and not b["outcomes"][0]["fell"]
+    # The same physics, another step: the held stand's energy is summed per MuJoCo step.
+    assert a["outcomes"][0]["summary"]["energy"] != b["outcomes"][0]["summary"]["energy"]
+    # A coarser step than the suite's is refused, by name.
+    bad = ask(mujoco_dt=0.01)
+    assert bad.returncode != 0 and "mujoco_dt" in bad.stderr

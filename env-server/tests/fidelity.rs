@@ -295,6 +295,48 @@ fn the_corpus_runs_in_our_engines_and_reports_every_pair() {
 }
 
 #[test]
+fn each_engine_is_checked_against_itself_computed_more_finely() {
+    let dir = scratch("corpus-self");
+    let manifest = small_manifest(&dir);
+    let engines = [SuiteEngine::Tree, SuiteEngine::Rapier];
+    let mut notes = Vec::new();
+    let plain = fidelity::corpus::run(&manifest, &engines, "/nonexistent/python", &Default::default(), &mut notes).unwrap();
+    assert!(plain.self_pairs.is_empty());
+    let checked =
+        fidelity::corpus::run_with(&manifest, &engines, "/nonexistent/python", &Default::default(), true, &mut notes).unwrap();
+    // The main figures are the same with the check; the check adds one row per engine.
+    assert_eq!(serde_json::to_value(&plain.pairs).unwrap(), serde_json::to_value(&checked.pairs).unwrap());
+    let rows: Vec<_> = checked.self_pairs.iter().map(|p| (p.engine, p.change.as_str(), p.n)).collect();
+    assert_eq!(
+        rows,
+        [(SuiteEngine::Tree, "tree.sweeps 8 -> 16", 4), (SuiteEngine::Rapier, "sim.solver_iterations 1 -> 2", 4)]
+    );
+    assert!(checked.self_pairs.iter().all(|p| (0.0..=1.0).contains(&p.fall_agreement)));
+}
+
+#[test]
+fn a_gait_one_engine_cannot_run_is_left_out_of_its_pairs_only() {
+    let dir = scratch("corpus-selfcol");
+    let zero = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/runs/zero-weights-18dof.json");
+    let mut best: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&zero).unwrap()).unwrap();
+    let cfg = format!("{}\n[sim]\nengine = \"rapier\"\nself_collision = true\n", best["env_config"].as_str().unwrap());
+    best["env_config"] = serde_json::Value::String(cfg);
+    std::fs::write(dir.join("selfcol.json"), best.to_string()).unwrap();
+    std::fs::copy(&zero, dir.join("zero.json")).unwrap();
+    let manifest = dir.join("corpus.toml");
+    std::fs::write(&manifest, "bests = [\"zero.json\", \"selfcol.json\"]\n").unwrap();
+    let mut notes = Vec::new();
+    let engines = [SuiteEngine::Tree, SuiteEngine::Rapier];
+    let report = fidelity::corpus::run(&manifest, &engines, "/nonexistent/python", &Default::default(), &mut notes).unwrap();
+    // The tree has no self-collision: it replays one gait, rapier both, and the pair counts one.
+    assert_eq!(report.gaits[0].outcomes.len(), 2);
+    assert_eq!(report.gaits[1].outcomes.len(), 1);
+    assert_eq!(report.gaits[1].outcomes[0].0, SuiteEngine::Rapier);
+    assert!(notes.iter().any(|n| n.starts_with("corpus: tree: selfcol.json not replayed") && n.contains("self_collision")), "{notes:?}");
+    assert_eq!((report.pairs.len(), report.pairs[0].n), (1, 1));
+}
+
+#[test]
 fn a_bad_corpus_manifest_is_an_error_naming_the_file() {
     let dir = scratch("corpus-bad");
     let path = dir.join("corpus.toml");

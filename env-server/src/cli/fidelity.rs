@@ -29,6 +29,11 @@ pub struct FidelityArgs {
     /// Only the gait corpus, not the scenarios.
     #[arg(long, requires = "corpus")]
     corpus_only: bool,
+    /// Also replay the corpus in each engine computed more finely (the tree's sweeps and
+    /// rapier's iterations doubled, MuJoCo's step halved) and report how often each agrees
+    /// with itself: the most any pair can be expected to agree on these gaits.
+    #[arg(long, requires = "corpus")]
+    corpus_self: bool,
 }
 
 /// Runs the suite and prints its table or JSON; notes (what could not be run) go to
@@ -63,11 +68,12 @@ pub fn run(a: FidelityArgs) -> Result<()> {
         fidelity::run(&engines, &python, &contact)
     };
     let corpus = match &a.corpus {
-        Some(manifest) => Some(corpus::run(
+        Some(manifest) => Some(corpus::run_with(
             manifest,
             &engines,
             &python,
             &contact,
+            a.corpus_self,
             &mut report.notes,
         )?),
         None => None,
@@ -139,17 +145,26 @@ fn print_corpus(c: &CorpusReport) {
         "{:<16} {:>4} {:>15} {:>9} {:>19}",
         "pair", "n", "fall agreement", "standing", "distance agreement"
     );
+    let percent = |d: Option<f64>| d.map_or("-".to_string(), |d| format!("{:.0} %", 100.0 * d));
     for p in &c.pairs {
-        let d = p
-            .distance_agreement
-            .map_or("-".to_string(), |d| format!("{:.0} %", 100.0 * d));
         println!(
             "{:<16} {:>4} {:>13.0} % {:>9} {:>19}",
             format!("{}-{}", p.a.name(), p.b.name()),
             p.n,
             100.0 * p.fall_agreement,
             p.standing,
-            d
+            percent(p.distance_agreement)
+        );
+    }
+    for p in &c.self_pairs {
+        println!(
+            "{:<16} {:>4} {:>13.0} % {:>9} {:>19}  ({})",
+            format!("{}-itself", p.engine.name()),
+            p.n,
+            100.0 * p.fall_agreement,
+            p.standing,
+            percent(p.distance_agreement),
+            p.change
         );
     }
 }

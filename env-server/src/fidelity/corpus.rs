@@ -152,6 +152,18 @@ pub fn load(path: &Path) -> Result<Vec<Gait>, FidelityError> {
     if gaits.is_empty() {
         return Err(corpus_error(format!("{}: names no gait", path.display())));
     }
+    // The same gait twice would count twice in every agreement (a GA that found nothing
+    // better than its seed writes its seed again as its best).
+    for (i, later) in gaits.iter().enumerate() {
+        if let Some(first) = gaits[..i].iter().find(|g| g.genome == later.genome && g.cfg == later.cfg) {
+            return Err(corpus_error(format!(
+                "{}: {} is the same gait as {} (same genome and environment); list it once",
+                path.display(),
+                later.name,
+                first.name
+            )));
+        }
+    }
     Ok(gaits)
 }
 
@@ -361,6 +373,20 @@ pub fn distances_agree(a: f64, b: f64) -> bool {
     (a - b).abs() <= (DISTANCE_FRACTION * a.abs().max(b.abs())).max(DISTANCE_FLOOR)
 }
 
+/// Agreement over outcomes paired gait by gait: (n, fall agreement, standing in both,
+/// distance agreement of those).
+fn tally(both: &[(Outcome, Outcome)]) -> (usize, f64, usize, Option<f64>) {
+    let n = both.len();
+    let agree = both.iter().filter(|(x, y)| x.fell == y.fell).count();
+    let stood: Vec<_> = both.iter().filter(|(x, y)| !x.fell && !y.fell).collect();
+    let close = stood
+        .iter()
+        .filter(|(x, y)| distances_agree(x.distance, y.distance))
+        .count();
+    let falls = if n > 0 { agree as f64 / n as f64 } else { f64::NAN };
+    (n, falls, stood.len(), (!stood.is_empty()).then(|| close as f64 / stood.len() as f64))
+}
+
 /// Agreement of every pair of engines in `engines`.
 pub fn pairs(results: &[GaitResult], engines: &[SuiteEngine]) -> Vec<Pair> {
     let mut out = Vec::new();
@@ -373,28 +399,63 @@ pub fn pairs(results: &[GaitResult], engines: &[SuiteEngine]) -> Vec<Pair> {
                     Some((find(a)?, find(b)?))
                 })
                 .collect();
-            let n = both.len();
-            let agree = both.iter().filter(|(x, y)| x.fell == y.fell).count();
-            let stood: Vec<_> = both.iter().filter(|(x, y)| !x.fell && !y.fell).collect();
-            let close = stood
-                .iter()
-                .filter(|(x, y)| distances_agree(x.distance, y.distance))
-                .count();
-            out.push(Pair {
-                a,
-                b,
-                n,
-                fall_agreement: if n > 0 {
-                    agree as f64 / n as f64
-                } else {
-                    f64::NAN
-                },
-                standing: stood.len(),
-                distance_agreement: (!stood.is_empty()).then(|| close as f64 / stood.len() as f64),
-            });
+            let (n, fall_agreement, standing, distance_agreement) = tally(&both);
+            out.push(Pair { a, b, n, fall_agreement, standing, distance_agreement });
         }
     }
     out
+}
+
+/// One engine against itself: the corpus replayed again with the same physical model
+/// computed more finely. How often an engine agrees with itself so is as much as any
+/// pair of engines can be expected to agree on these gaits.
+#[derive(Debug, Clone, Serialize)]
+pub struct SelfPair {
+    /// The engine.
+    pub engine: SuiteEngine,
+    /// What was computed more finely, e.g. `tree.sweeps 8 -> 16`.
+    pub change: String,
+    /// Gaits replayed both ways.
+    pub n: usize,
+    /// Fraction on which the two replays agree about falling.
+    pub fall_agreement: f64,
+    /// Gaits that stood in both replays.
+    pub standing: usize,
+    /// Fraction of those whose distances agree (within 25 % or 0.1 m); null when none stood.
+    pub distance_agreement: Option<f64>,
+}
+
+impl SelfPair {
+    fn new(engine: SuiteEngine, change: String, both: &[(Outcome, Outcome)]) -> Self {
+        let (n, fall_agreement, standing, distance_agreement) = tally(both);
+        Self { engine, change, n, fall_agreement, standing, distance_agreement }
+    }
+}
+
+/// MuJoCo's step in the suite and the corpus: `bench/compare_engines.py`'s `MUJOCO_DT`
+/// (tests/test_mujoco_settings.py holds that at 0.001 s).
+pub const MUJOCO_STEP: f64 = 0.001;
+/// MuJoCo's step for its replay against itself: half of [`MUJOCO_STEP`].
+pub const MUJOCO_FINE_STEP: f64 = MUJOCO_STEP / 2.0;
+
+/// The finer computation of an engine of ours for [`SelfPair`]: the tree with twice its
+/// solver sweeps, rapier with twice its solver iterations. Neither changes what is being
+/// modelled (contacts, friction, servo), only how closely the step's equations are solved.
+fn refined(engine: Engine, gait: &Gait, contact: &ContactParams) -> (Gait, ContactParams, String) {
+    let (mut gait, mut contact) = (gait.clone(), contact.clone());
+    let change = match engine {
+        Engine::Tree => {
+            let before = contact.tree.sweeps;
+            contact.tree.sweeps = before * 2;
+            format!("tree.sweeps {before} -> {}", contact.tree.sweeps)
+        }
+        Engine::Rapier => {
+            let before = gait.cfg.sim.solver_iterations;
+            gait.cfg.sim.solver_iterations = before * 2;
+            format!("sim.solver_iterations {before} -> {}", before * 2)
+        }
+    };
+    (gait, contact, change)
 }
 
 /// The corpus part of the suite's report.
@@ -404,6 +465,9 @@ pub struct CorpusReport {
     pub manifest: PathBuf,
     /// Agreement per pair of engines.
     pub pairs: Vec<Pair>,
+    /// Each engine against itself computed more finely (`--corpus-self`); empty unless
+    /// asked.
+    pub self_pairs: Vec<SelfPair>,
     /// Every gait's outcomes.
     pub gaits: Vec<GaitResult>,
 }
@@ -426,7 +490,16 @@ struct MujocoOutcome {
 /// gait's outcome, and its episode summary as our environment would have accumulated
 /// it, in order. One Python process for all of them.
 pub fn replay_mujoco(python: &str, goals: &[Goals]) -> Result<Vec<(Outcome, EpisodeSummary)>, FidelityError> {
-    let request = serde_json::json!({ "urdf": super::mujoco::urdf(), "gaits": goals });
+    replay_mujoco_at(python, goals, None)
+}
+
+/// [`replay_mujoco`] at MuJoCo step `step` (s; `None`: the suite's, 1 ms).
+pub fn replay_mujoco_at(
+    python: &str,
+    goals: &[Goals],
+    step: Option<f64>,
+) -> Result<Vec<(Outcome, EpisodeSummary)>, FidelityError> {
+    let request = serde_json::json!({ "urdf": super::mujoco::urdf(), "gaits": goals, "mujoco_dt": step });
     let out = run_script(python, &script(), &request)?;
     let answer: MujocoAnswer = serde_json::from_slice(&out)
         .map_err(|e| FidelityError::Mujoco(format!("reading the corpus script's JSON: {e}")))?;
@@ -457,6 +530,20 @@ pub fn run(
     contact: &ContactParams,
     notes: &mut Vec<String>,
 ) -> Result<CorpusReport, FidelityError> {
+    run_with(manifest, engines, python, contact, false, notes)
+}
+
+/// [`run`], and with `self_check` each engine that ran against itself computed more
+/// finely ([`SelfPair`]: the tree's sweeps and rapier's iterations doubled, MuJoCo's step
+/// halved), which replays the corpus a second time.
+pub fn run_with(
+    manifest: &Path,
+    engines: &[SuiteEngine],
+    python: &str,
+    contact: &ContactParams,
+    self_check: bool,
+    notes: &mut Vec<String>,
+) -> Result<CorpusReport, FidelityError> {
     // The goals come first: every engine replays the same ones, for as long as they last.
     let mut gaits = Vec::new();
     let mut all_goals = Vec::new();
@@ -479,19 +566,22 @@ pub fn run(
     let mut ran = Vec::new();
     for &engine in engines {
         let Some(ours) = engine.ours() else { continue };
-        let mut failed = None;
+        // A gait one engine cannot run (a self-colliding robot in the tree) is left out of
+        // that engine's pairs only: the pairs count the gaits both engines replayed.
+        let mut replayed = 0;
         for ((g, res), recorded) in gaits.iter().zip(&mut results).zip(&all_goals) {
             match replay(g, ours, contact, recorded.goals.len()) {
-                Ok(outcome) => res.outcomes.push((engine, outcome)),
-                Err(e) => {
-                    failed = Some(e);
-                    break;
+                Ok(outcome) => {
+                    res.outcomes.push((engine, outcome));
+                    replayed += 1;
                 }
+                Err(e) => notes.push(format!("corpus: {}: {} not replayed: {e}", engine.name(), g.name)),
             }
         }
-        match failed {
-            Some(e) => notes.push(format!("corpus: {}: not run: {e}", engine.name())),
-            None => ran.push(engine),
+        if replayed > 0 {
+            ran.push(engine);
+        } else {
+            notes.push(format!("corpus: {}: not run: no gait replayed", engine.name()));
         }
     }
     if engines.contains(&SuiteEngine::Mujoco) {
@@ -505,9 +595,46 @@ pub fn run(
             Err(e) => notes.push(format!("corpus: mujoco: not run: {e}")),
         }
     }
+    let mut self_pairs = Vec::new();
+    if self_check {
+        for &engine in &ran {
+            let base = |res: &GaitResult| res.outcomes.iter().find(|(e, _)| *e == engine).map(|(_, o)| *o);
+            let mut both = Vec::new();
+            let change;
+            if let Some(ours) = engine.ours() {
+                let mut described = String::new();
+                for ((g, res), recorded) in gaits.iter().zip(&results).zip(&all_goals) {
+                    let Some(first) = base(res) else { continue };
+                    let (fine, fine_contact, what) = refined(ours, g, contact);
+                    described = what;
+                    match replay(&fine, ours, &fine_contact, recorded.goals.len()) {
+                        Ok(again) => both.push((first, again)),
+                        Err(e) => notes.push(format!("corpus: {} refined: {} not replayed: {e}", engine.name(), g.name)),
+                    }
+                }
+                change = described;
+            } else {
+                match replay_mujoco_at(python, &all_goals, Some(MUJOCO_FINE_STEP)) {
+                    Ok(outcomes) => {
+                        for (res, (again, _)) in results.iter().zip(outcomes) {
+                            if let Some(first) = base(res) {
+                                both.push((first, again));
+                            }
+                        }
+                    }
+                    Err(e) => notes.push(format!("corpus: mujoco refined: not run: {e}")),
+                }
+                change = format!("mujoco step {} -> {} s", MUJOCO_STEP, MUJOCO_FINE_STEP);
+            }
+            if !both.is_empty() {
+                self_pairs.push(SelfPair::new(engine, change, &both));
+            }
+        }
+    }
     Ok(CorpusReport {
         manifest: manifest.to_path_buf(),
         pairs: pairs(&results, &ran),
+        self_pairs,
         gaits: results,
     })
 }
@@ -540,6 +667,22 @@ mod tests {
         assert_eq!(json["self_collision"], serde_json::Value::Bool(true));
         cfg.sim.self_collision = false;
         assert!(!goals_in(&Gait::new("off", cfg, &genome), 0).expect("goals").self_collision);
+    }
+
+    #[test]
+    fn a_gait_listed_twice_is_refused_by_name() {
+        let dir = std::env::temp_dir().join(format!("cpggym-corpus-dup-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        let best = Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/runs/zero-weights-18dof.json");
+        std::fs::copy(&best, dir.join("a.json")).expect("copy");
+        std::fs::copy(&best, dir.join("b.json")).expect("copy");
+        let manifest = dir.join("corpus.toml");
+        std::fs::write(&manifest, "bests = [\"a.json\"]\n").expect("write");
+        assert_eq!(load(&manifest).expect("one gait").len(), 1);
+        std::fs::write(&manifest, "bests = [\"a.json\", \"b.json\"]\n").expect("write");
+        let err = load(&manifest).expect_err("the same gait twice").to_string();
+        assert!(err.contains("b.json is the same gait as a.json"), "{err}");
+        std::fs::remove_dir_all(&dir).ok();
     }
 
     #[test]
