@@ -302,8 +302,10 @@ fn each_engine_is_checked_against_itself_computed_more_finely() {
     let mut notes = Vec::new();
     let plain = fidelity::corpus::run(&manifest, &engines, "/nonexistent/python", &Default::default(), &mut notes).unwrap();
     assert!(plain.self_pairs.is_empty());
+    let self_check = fidelity::corpus::CorpusOptions { self_check: true, ..Default::default() };
     let checked =
-        fidelity::corpus::run_with(&manifest, &engines, "/nonexistent/python", &Default::default(), true, &mut notes).unwrap();
+        fidelity::corpus::run_with(&manifest, &engines, "/nonexistent/python", &Default::default(), &self_check, &mut notes)
+            .unwrap();
     // The main figures are the same with the check; the check adds one row per engine.
     assert_eq!(serde_json::to_value(&plain.pairs).unwrap(), serde_json::to_value(&checked.pairs).unwrap());
     let rows: Vec<_> = checked.self_pairs.iter().map(|p| (p.engine, p.change.as_str(), p.n)).collect();
@@ -312,6 +314,35 @@ fn each_engine_is_checked_against_itself_computed_more_finely() {
         [(SuiteEngine::Tree, "tree.sweeps 8 -> 16", 4), (SuiteEngine::Rapier, "sim.solver_iterations 1 -> 2", 4)]
     );
     assert!(checked.self_pairs.iter().all(|p| (0.0..=1.0).contains(&p.fall_agreement)));
+}
+
+#[test]
+fn a_corpus_of_several_starts_replays_each_from_perturbed_starts() {
+    let dir = scratch("corpus-worlds");
+    let manifest = small_manifest(&dir);
+    let engines = [SuiteEngine::Tree];
+    let mut notes = Vec::new();
+    let opts = |worlds, reset_noise| fidelity::corpus::CorpusOptions { worlds, reset_noise, ..Default::default() };
+    let one = fidelity::corpus::run(&manifest, &engines, "/nonexistent/python", &Default::default(), &mut notes).unwrap();
+    let run = |o: &fidelity::corpus::CorpusOptions, notes: &mut Vec<String>| {
+        fidelity::corpus::run_with(&manifest, &engines, "/nonexistent/python", &Default::default(), o, notes)
+    };
+    // Three unperturbed starts are the one start three times over.
+    let same = run(&opts(3, 0.0), &mut notes).unwrap();
+    assert_eq!((same.worlds, same.reset_noise), (3, 0.0));
+    let outcomes = |r: &fidelity::corpus::CorpusReport| serde_json::to_value(&r.gaits).unwrap();
+    assert_eq!(outcomes(&one), outcomes(&same));
+    // Perturbed starts move the uncoupled network's fall, but it still falls.
+    let moved = run(&opts(3, 0.01), &mut notes).unwrap();
+    assert_eq!(moved.reset_noise, 0.01);
+    let (a, b) = (one.gaits[0].outcomes[0].1, moved.gaits[0].outcomes[0].1);
+    assert!(a.fell && b.fell && a.fell_at != b.fell_at, "{a:?} {b:?}");
+    // And it is the same every time.
+    assert_eq!(outcomes(&moved), outcomes(&run(&opts(3, 0.01), &mut notes).unwrap()));
+    for (bad, key) in [(opts(0, 0.0), "worlds"), (opts(2, -1.0), "reset_noise")] {
+        let err = run(&bad, &mut notes).expect_err("bad options").to_string();
+        assert!(err.contains(key), "{err}");
+    }
 }
 
 #[test]

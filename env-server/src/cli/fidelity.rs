@@ -34,6 +34,14 @@ pub struct FidelityArgs {
     /// with itself: the most any pair can be expected to agree on these gaits.
     #[arg(long, requires = "corpus")]
     corpus_self: bool,
+    /// Replay each gait of the corpus from this many starts (reset seeds 0..N, start joint
+    /// angles perturbed by --corpus-noise, the same in every engine) and compare engines
+    /// by each gait's consensus: whether it falls from most starts, and its median distance.
+    #[arg(long, requires = "corpus", default_value_t = 1)]
+    corpus_worlds: usize,
+    /// Start perturbation of --corpus-worlds (rad, standard deviation).
+    #[arg(long, requires = "corpus", default_value_t = corpus::DEFAULT_RESET_NOISE)]
+    corpus_noise: f64,
 }
 
 /// Runs the suite and prints its table or JSON; notes (what could not be run) go to
@@ -73,7 +81,11 @@ pub fn run(a: FidelityArgs) -> Result<()> {
             &engines,
             &python,
             &contact,
-            a.corpus_self,
+            &corpus::CorpusOptions {
+                self_check: a.corpus_self,
+                worlds: a.corpus_worlds,
+                reset_noise: a.corpus_noise,
+            },
             &mut report.notes,
         )?),
         None => None,
@@ -130,6 +142,12 @@ fn print_corpus(c: &CorpusReport) {
         c.gaits.len(),
         c.manifest.display()
     );
+    if c.worlds > 1 {
+        println!(
+            "  each from {} starts (joint angles perturbed by {} rad): falls if it falls from most, its median distance",
+            c.worlds, c.reset_noise
+        );
+    }
     for g in &c.gaits {
         let cells: Vec<String> = g
             .outcomes

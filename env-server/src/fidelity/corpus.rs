@@ -213,6 +213,18 @@ pub struct Goals {
 /// Replays a gait in one of our engines, to its end or its fall.
 /// At most `steps` steps: as long as its recorded goals last.
 pub fn replay(gait: &Gait, engine: Engine, contact: &ContactParams, steps: usize) -> Result<Outcome, FidelityError> {
+    replay_from(gait, engine, contact, steps, 0)
+}
+
+/// [`replay`] from reset `seed` (its world, and its start perturbation if the gait's
+/// config has `reset_noise`): the start [`goals_in`] records for the same seed.
+pub fn replay_from(
+    gait: &Gait,
+    engine: Engine,
+    contact: &ContactParams,
+    steps: usize,
+    seed: u64,
+) -> Result<Outcome, FidelityError> {
     let mut cfg = gait.cfg.clone();
     cfg.sim.engine = engine;
     cfg.sim.contact = *contact;
@@ -224,7 +236,7 @@ pub fn replay(gait: &Gait, engine: Engine, contact: &ContactParams, steps: usize
         ))
     };
     let mut env = Env::new(cfg).map_err(|e| fail(&e))?;
-    env.reset(Some(0)).map_err(|e| fail(&e))?;
+    env.reset(Some(seed)).map_err(|e| fail(&e))?;
     let zeros = vec![0.0f32; env.action_space().len()];
     loop {
         let r = env.step(&zeros).map_err(|e| fail(&e))?;
@@ -442,7 +454,7 @@ pub const MUJOCO_FINE_STEP: f64 = MUJOCO_STEP / 2.0;
 /// solver sweeps, rapier with twice its solver iterations. Neither changes what is being
 /// modelled (contacts, friction, servo), only how closely the step's equations are solved.
 fn refined(engine: Engine, gait: &Gait, contact: &ContactParams) -> (Gait, ContactParams, String) {
-    let (mut gait, mut contact) = (gait.clone(), contact.clone());
+    let (mut gait, mut contact) = (gait.clone(), *contact);
     let change = match engine {
         Engine::Tree => {
             let before = contact.tree.sweeps;
@@ -463,6 +475,10 @@ fn refined(engine: Engine, gait: &Gait, contact: &ContactParams) -> (Gait, Conta
 pub struct CorpusReport {
     /// The manifest it came from.
     pub manifest: PathBuf,
+    /// Starts per gait ([`CorpusOptions::worlds`]); each outcome is their [`consensus`].
+    pub worlds: usize,
+    /// Their start perturbation (rad; 0 with one start).
+    pub reset_noise: f64,
     /// Agreement per pair of engines.
     pub pairs: Vec<Pair>,
     /// Each engine against itself computed more finely (`--corpus-self`); empty unless
@@ -530,36 +546,143 @@ pub fn run(
     contact: &ContactParams,
     notes: &mut Vec<String>,
 ) -> Result<CorpusReport, FidelityError> {
-    run_with(manifest, engines, python, contact, false, notes)
+    run_with(manifest, engines, python, contact, &CorpusOptions::default(), notes)
 }
 
-/// [`run`], and with `self_check` each engine that ran against itself computed more
-/// finely ([`SelfPair`]: the tree's sweeps and rapier's iterations doubled, MuJoCo's step
-/// halved), which replays the corpus a second time.
+/// How [`run_with`] replays the corpus.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CorpusOptions {
+    /// Also replay each engine computed more finely ([`SelfPair`]: the tree's sweeps and
+    /// rapier's iterations doubled, MuJoCo's step halved), a second pass over the corpus.
+    pub self_check: bool,
+    /// Starts per gait. With more than one, each gait is replayed from the reset seeds
+    /// `0..worlds` with its start joint angles perturbed by `reset_noise`, the same starts
+    /// in every engine, and an engine's outcome for the gait is their [`consensus`].
+    pub worlds: usize,
+    /// Standard deviation of the start perturbation (rad), when `worlds > 1`.
+    pub reset_noise: f64,
+}
+
+impl Default for CorpusOptions {
+    /// One start, the gait's own (today's figures): no self check.
+    fn default() -> Self {
+        Self { self_check: false, worlds: 1, reset_noise: 0.0 }
+    }
+}
+
+/// Default start perturbation of [`CorpusOptions::reset_noise`] for several starts (rad):
+/// a tenth of a degree, well inside the AX-12A's resolution (0.29°), so the starts are
+/// the same gait as far as the robot could tell.
+pub const DEFAULT_RESET_NOISE: f64 = 0.002;
+
+fn median(mut xs: Vec<f64>) -> f64 {
+    xs.sort_by(f64::total_cmp);
+    let n = xs.len();
+    if n % 2 == 1 {
+        xs[n / 2]
+    } else {
+        0.5 * (xs[n / 2 - 1] + xs[n / 2])
+    }
+}
+
+/// One outcome for a gait replayed from several starts: it falls if it falls from more
+/// than half of them, and its fall time or distance is the median over the starts that
+/// agree with that verdict. An open-loop shuffle is chaotic (an engine computed more finely
+/// moves a quarter of their distances past the corpus's tolerance), so what can be
+/// compared between engines is where a gait's distances lie, not any one of them.
+pub fn consensus(outcomes: &[Outcome]) -> Option<Outcome> {
+    if outcomes.is_empty() {
+        return None;
+    }
+    let fell = 2 * outcomes.iter().filter(|o| o.fell).count() > outcomes.len();
+    let agreeing: Vec<&Outcome> = outcomes.iter().filter(|o| o.fell == fell).collect();
+    Some(Outcome {
+        fell,
+        fell_at: fell.then(|| median(agreeing.iter().filter_map(|o| o.fell_at).collect())),
+        distance: median(agreeing.iter().map(|o| o.distance).collect()),
+    })
+}
+
+/// A gait of the corpus with the goals of each of its starts.
+struct Replayed {
+    gait: Gait,
+    starts: Vec<Goals>,
+}
+
+/// Each gait's consensus in one engine of ours, or why it could not be replayed.
+fn replay_ours(
+    replayed: &[Replayed],
+    engine: Engine,
+    contact: &ContactParams,
+    refine: bool,
+) -> (Vec<Result<Outcome, FidelityError>>, String) {
+    let mut change = String::new();
+    let outcomes = replayed
+        .iter()
+        .map(|r| {
+            let (gait, contact) = if refine {
+                let (g, c, what) = refined(engine, &r.gait, contact);
+                change = what;
+                (g, c)
+            } else {
+                (r.gait.clone(), *contact)
+            };
+            let each = r
+                .starts
+                .iter()
+                .enumerate()
+                .map(|(seed, goals)| replay_from(&gait, engine, &contact, goals.goals.len(), seed as u64))
+                .collect::<Result<Vec<_>, _>>()?;
+            consensus(&each).ok_or_else(|| corpus_error(format!("{}: no start", r.gait.name)))
+        })
+        .collect();
+    (outcomes, change)
+}
+
+/// Each gait's consensus in MuJoCo at `step` (one Python process for every start).
+fn replay_theirs(python: &str, replayed: &[Replayed], step: Option<f64>) -> Result<Vec<Outcome>, FidelityError> {
+    let flat: Vec<Goals> = replayed.iter().flat_map(|r| r.starts.iter().cloned()).collect();
+    let mut answers = replay_mujoco_at(python, &flat, step)?.into_iter().map(|(o, _)| o);
+    replayed
+        .iter()
+        .map(|r| {
+            let each: Vec<Outcome> = answers.by_ref().take(r.starts.len()).collect();
+            consensus(&each).ok_or_else(|| corpus_error(format!("{}: no start", r.gait.name)))
+        })
+        .collect()
+}
+
+/// [`run`] with [`CorpusOptions`]: several starts per gait, and each engine against
+/// itself computed more finely.
 pub fn run_with(
     manifest: &Path,
     engines: &[SuiteEngine],
     python: &str,
     contact: &ContactParams,
-    self_check: bool,
+    opts: &CorpusOptions,
     notes: &mut Vec<String>,
 ) -> Result<CorpusReport, FidelityError> {
+    if opts.worlds == 0 || opts.worlds > 1000 {
+        return Err(corpus_error(format!("worlds: must be 1..=1000, got {}", opts.worlds)));
+    }
+    if opts.worlds > 1 && !(opts.reset_noise.is_finite() && (0.0..=0.5).contains(&opts.reset_noise)) {
+        return Err(corpus_error(format!("reset_noise: must be in [0, 0.5] rad, got {}", opts.reset_noise)));
+    }
     // The goals come first: every engine replays the same ones, for as long as they last.
-    let mut gaits = Vec::new();
-    let mut all_goals = Vec::new();
-    for g in load(manifest)? {
-        match goals(&g) {
-            Ok(recorded) => {
-                gaits.push(g);
-                all_goals.push(recorded);
-            }
+    let mut replayed = Vec::new();
+    for mut gait in load(manifest)? {
+        if opts.worlds > 1 {
+            gait.cfg.reset_noise = opts.reset_noise;
+        }
+        match (0..opts.worlds as u64).map(|seed| goals_in(&gait, seed)).collect::<Result<Vec<_>, _>>() {
+            Ok(starts) => replayed.push(Replayed { gait, starts }),
             Err(e) => notes.push(format!("corpus: left out: {e}")),
         }
     }
-    let mut results: Vec<GaitResult> = gaits
+    let mut results: Vec<GaitResult> = replayed
         .iter()
-        .map(|g| GaitResult {
-            name: g.name.clone(),
+        .map(|r| GaitResult {
+            name: r.gait.name.clone(),
             outcomes: Vec::new(),
         })
         .collect();
@@ -568,26 +691,26 @@ pub fn run_with(
         let Some(ours) = engine.ours() else { continue };
         // A gait one engine cannot run (a self-colliding robot in the tree) is left out of
         // that engine's pairs only: the pairs count the gaits both engines replayed.
-        let mut replayed = 0;
-        for ((g, res), recorded) in gaits.iter().zip(&mut results).zip(&all_goals) {
-            match replay(g, ours, contact, recorded.goals.len()) {
-                Ok(outcome) => {
-                    res.outcomes.push((engine, outcome));
-                    replayed += 1;
+        let mut replayed_any = false;
+        for (res, outcome) in results.iter_mut().zip(replay_ours(&replayed, ours, contact, false).0) {
+            match outcome {
+                Ok(o) => {
+                    res.outcomes.push((engine, o));
+                    replayed_any = true;
                 }
-                Err(e) => notes.push(format!("corpus: {}: {} not replayed: {e}", engine.name(), g.name)),
+                Err(e) => notes.push(format!("corpus: {}: {} not replayed: {e}", engine.name(), res.name)),
             }
         }
-        if replayed > 0 {
+        if replayed_any {
             ran.push(engine);
         } else {
             notes.push(format!("corpus: {}: not run: no gait replayed", engine.name()));
         }
     }
     if engines.contains(&SuiteEngine::Mujoco) {
-        match replay_mujoco(python, &all_goals) {
+        match replay_theirs(python, &replayed, None) {
             Ok(outcomes) => {
-                for (res, (o, _)) in results.iter_mut().zip(outcomes) {
+                for (res, o) in results.iter_mut().zip(outcomes) {
                     res.outcomes.push((SuiteEngine::Mujoco, o));
                 }
                 ran.push(SuiteEngine::Mujoco);
@@ -596,36 +719,37 @@ pub fn run_with(
         }
     }
     let mut self_pairs = Vec::new();
-    if self_check {
+    if opts.self_check {
         for &engine in &ran {
             let base = |res: &GaitResult| res.outcomes.iter().find(|(e, _)| *e == engine).map(|(_, o)| *o);
-            let mut both = Vec::new();
-            let change;
-            if let Some(ours) = engine.ours() {
-                let mut described = String::new();
-                for ((g, res), recorded) in gaits.iter().zip(&results).zip(&all_goals) {
-                    let Some(first) = base(res) else { continue };
-                    let (fine, fine_contact, what) = refined(ours, g, contact);
-                    described = what;
-                    match replay(&fine, ours, &fine_contact, recorded.goals.len()) {
-                        Ok(again) => both.push((first, again)),
-                        Err(e) => notes.push(format!("corpus: {} refined: {} not replayed: {e}", engine.name(), g.name)),
-                    }
-                }
-                change = described;
-            } else {
-                match replay_mujoco_at(python, &all_goals, Some(MUJOCO_FINE_STEP)) {
-                    Ok(outcomes) => {
-                        for (res, (again, _)) in results.iter().zip(outcomes) {
-                            if let Some(first) = base(res) {
-                                both.push((first, again));
+            let (again, change): (Vec<Option<Outcome>>, String) = match engine.ours() {
+                Some(ours) => {
+                    let (outcomes, change) = replay_ours(&replayed, ours, contact, true);
+                    let outcomes = outcomes
+                        .into_iter()
+                        .zip(&results)
+                        .map(|(o, res)| match o {
+                            Ok(o) => Some(o),
+                            Err(e) => {
+                                if base(res).is_some() {
+                                    notes.push(format!("corpus: {} refined: {} not replayed: {e}", engine.name(), res.name));
+                                }
+                                None
                             }
-                        }
-                    }
-                    Err(e) => notes.push(format!("corpus: mujoco refined: not run: {e}")),
+                        })
+                        .collect();
+                    (outcomes, change)
                 }
-                change = format!("mujoco step {} -> {} s", MUJOCO_STEP, MUJOCO_FINE_STEP);
-            }
+                None => match replay_theirs(python, &replayed, Some(MUJOCO_FINE_STEP)) {
+                    Ok(outcomes) => (outcomes.into_iter().map(Some).collect(), format!("mujoco step {MUJOCO_STEP} -> {MUJOCO_FINE_STEP} s")),
+                    Err(e) => {
+                        notes.push(format!("corpus: mujoco refined: not run: {e}"));
+                        continue;
+                    }
+                },
+            };
+            let both: Vec<(Outcome, Outcome)> =
+                results.iter().zip(again).filter_map(|(res, again)| Some((base(res)?, again?))).collect();
             if !both.is_empty() {
                 self_pairs.push(SelfPair::new(engine, change, &both));
             }
@@ -633,6 +757,8 @@ pub fn run_with(
     }
     Ok(CorpusReport {
         manifest: manifest.to_path_buf(),
+        worlds: opts.worlds,
+        reset_noise: if opts.worlds > 1 { opts.reset_noise } else { 0.0 },
         pairs: pairs(&results, &ran),
         self_pairs,
         gaits: results,
@@ -683,6 +809,23 @@ mod tests {
         let err = load(&manifest).expect_err("the same gait twice").to_string();
         assert!(err.contains("b.json is the same gait as a.json"), "{err}");
         std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn the_consensus_of_several_starts_is_the_majority_and_its_median() {
+        assert_eq!(consensus(&[]), None);
+        let one = outcome(false, 0.7);
+        assert_eq!(consensus(&[one]), Some(one));
+        // Three of four stand: it stands, at the median of those three.
+        let c = consensus(&[outcome(false, 0.4), outcome(true, 2.0), outcome(false, 0.6), outcome(false, 0.5)]).unwrap();
+        assert_eq!((c.fell, c.fell_at, c.distance), (false, None, 0.5));
+        // Two of three fall: it falls, at the median of their times and distances.
+        let early = Outcome { fell: true, fell_at: Some(1.0), distance: 0.1 };
+        let late = Outcome { fell: true, fell_at: Some(2.0), distance: 0.3 };
+        let c = consensus(&[early, outcome(false, 1.0), late]).unwrap();
+        assert_eq!((c.fell, c.fell_at, c.distance), (true, Some(1.5), 0.2));
+        // Half falling is not most.
+        assert!(!consensus(&[outcome(true, 0.0), outcome(false, 0.3)]).unwrap().fell);
     }
 
     #[test]
