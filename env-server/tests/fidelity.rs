@@ -239,6 +239,19 @@ fn an_unknown_engine_is_refused_naming_the_engines() {
     assert!(err.contains("bullet") && err.contains("rapier") && err.contains("mujoco"), "{err}");
 }
 
+#[test]
+fn a_start_perturbation_without_several_starts_is_refused() {
+    let manifest = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/corpus/corpus.toml");
+    let out = Command::new(env!("CARGO_BIN_EXE_cpggym-server"))
+        .args(["fidelity", "--engines", "tree", "--corpus-only", "--corpus-noise", "0.01", "--corpus"])
+        .arg(&manifest)
+        .output()
+        .expect("running cpggym-server");
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--corpus-noise") && err.contains("--corpus-worlds"), "{err}");
+}
+
 /// A fresh directory of this test process.
 fn scratch(name: &str) -> std::path::PathBuf {
     let dir = std::env::temp_dir().join(format!("cpggym-fidelity-{}-{name}", std::process::id()));

@@ -70,6 +70,9 @@ pub fn run(a: FidelityArgs) -> Result<()> {
         }
         None => ContactParams::default(),
     };
+    if a.corpus_worlds <= 1 && a.corpus_noise != corpus::DEFAULT_RESET_NOISE {
+        anyhow::bail!("--corpus-noise perturbs the starts of --corpus-worlds: give --corpus-worlds 2 or more");
+    }
     let mut report = if a.corpus_only {
         fidelity::Report::default()
     } else {
