@@ -94,9 +94,14 @@ def main():
     text = open(req["urdf"]).read()
     # A finer step than the suite's (`mujoco_dt`) is how the corpus's noise floor asks
     # MuJoCo for the same physics computed another way.
-    step = req.get("mujoco_dt") or DT
+    step = req.get("mujoco_dt")
+    step = DT if step is None else step
     if not 0.0 < step <= DT:
         sys.exit(f"mujoco_dt must be in (0, {DT}] s, got {step}")
+    for g in req["gaits"]:
+        # A step that does not divide the gait's would stretch its goals in time.
+        if abs(g["dt"] / step - round(g["dt"] / step)) > 1e-6:
+            sys.exit(f"mujoco_dt {step} s does not divide gait {g['name']}'s step of {g['dt']} s")
     json.dump({"version": mujoco.__version__, "step": step, "outcomes": [replay(text, g, step) for g in req["gaits"]]},
               sys.stdout)
 

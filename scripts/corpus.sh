@@ -6,8 +6,9 @@
 # have changed since (the tree's solver in issue 16, its friction in session 14), so a rerun today
 # evolves other gaits: the corpus keeps the recorded ones. About 15 CPU-minutes.
 #
-# `scripts/corpus.sh robust` evolves only the `robust/` gaits (session 15, below), about
-# 10 CPU-minutes; `scripts/corpus.sh` evolves both sets.
+# `scripts/corpus.sh evolved` evolves the `evolved/` gaits, `scripts/corpus.sh robust` the
+# `robust/` ones (session 15, below; about 10 CPU-minutes), `all` both. Each overwrites
+# the recorded files of its set.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 source scripts/env.sh
@@ -24,9 +25,9 @@ evolve() { # name preset engine gain seed [extra args]
   cp "$WORK/$name/best.json" "$OUT/$name.json"
   echo "$name: $(grep -o '"fitness": [-0-9.e]*' "$OUT/$name.json" | head -1)"
 }
-PART="${1:-all}"
-case "$PART" in all|robust) ;; *) echo "usage: scripts/corpus.sh [all|robust]" >&2; exit 2 ;; esac
-if [ "$PART" = all ]; then
+PART="${1:-}"
+case "$PART" in evolved|robust|all) ;; *) echo "usage: scripts/corpus.sh evolved|robust|all" >&2; exit 2 ;; esac
+if [ "$PART" != robust ]; then
 for gain in 0.1 0.15 0.25; do
   for seed in 1 2; do
     evolve "free18-tree-g$gain-s$seed" bioloid18-free tree "$gain" "$seed"
@@ -49,7 +50,7 @@ fi
 # around the uncoupled network, each genome scored by its worst of three worlds of ground
 # friction drawn from [0.8, 1.2], in one engine only (so nothing selects for agreement
 # between engines). Most GA bests above stand in one world only: an engine computed more
-# finely (`fidelity --corpus-self`) moves a third of their distances past the corpus's
+# finely (`fidelity --corpus-self`) moves 29-41 % of their distances past the corpus's
 # tolerance, so agreement between engines on them is bounded by how they agree with
 # themselves. Friction is the one world parameter MuJoCo's replay is given.
 robust() { # name engine gain seed
@@ -78,6 +79,7 @@ TOML
   cp "$WORK/robust-$name/best.json" "data/corpus/robust/$name.json"
   echo "robust/$name: $(grep -o '"fitness": [-0-9.e]*' "data/corpus/robust/$name.json" | head -1)"
 }
+[ "$PART" = evolved ] && exit 0
 for gain in 0.1 0.15 0.2; do
   for engine in tree rapier; do
     for seed in 1 2; do

@@ -145,5 +145,34 @@ def test_the_corpus_script_replays_at_the_step_it_is_asked_for():
     # The same physics, another step: the held stand's energy is summed per MuJoCo step.
     assert a["outcomes"][0]["summary"]["energy"] != b["outcomes"][0]["summary"]["energy"]
     # A coarser step than the suite's is refused, by name.
-    bad = ask(mujoco_dt=0.01)
-    assert bad.returncode != 0 and "mujoco_dt" in bad.stderr
+    for step in (0.01, 0.0, 0.0003):  # coarser than the suite's, none, not dividing 5 ms
+        bad = ask(mujoco_dt=step)
+        assert bad.returncode != 0 and "mujoco_dt" in bad.stderr, (step, bad.stderr)
+
+
+def test_several_starts_reach_mujoco_gait_by_gait(tmp_path):
+    # `fidelity --corpus-worlds 3`: three starts of each gait go to MuJoCo in one request,
+    # and their answers come back to the right gait. The uncoupled network tips over within
+    # a second from any start; the arm holds its gait up.
+    def short(src, name, seconds):
+        best = json.loads((ROOT / src).read_text())
+        cfg = best["env_config"]
+        cfg = cfg.replace("episode_seconds = 20.0", f"episode_seconds = {seconds}") if "episode_seconds" in cfg \
+            else cfg + f"\nepisode_seconds = {seconds}\n"
+        best["env_config"] = cfg
+        (tmp_path / name).write_text(json.dumps(best))
+
+    short("docs/runs/zero-weights-18dof.json", "free.json", 2.0)
+    short("data/corpus/evolved/arm8-tree-g0.15-s1.json", "arm.json", 1.0)
+    (tmp_path / "corpus.toml").write_text('bests = ["free.json", "arm.json"]\n')
+    rep = subprocess.run([server_binary(), "fidelity", "--corpus", str(tmp_path / "corpus.toml"), "--corpus-only",
+                          "--engines", "tree,mujoco", "--python", sys.executable, "--json", "--corpus-worlds", "3",
+                          "--corpus-self"], capture_output=True, text=True, timeout=600)
+    assert rep.returncode == 0, rep.stderr
+    corpus = json.loads(rep.stdout)["corpus"]
+    assert (corpus["worlds"], corpus["reset_noise"]) == (3, 0.002)
+    free, arm = (dict((e, o) for e, o in g["outcomes"]) for g in corpus["gaits"])
+    assert free["mujoco"]["fell"] and free["mujoco"]["fell_at"] < 1.5, free
+    assert not arm["mujoco"]["fell"] and arm["mujoco"]["fell_at"] is None, arm
+    assert [(p["engine"], p["n"]) for p in corpus["self_pairs"]] == [("tree", 2), ("mujoco", 2)]
+    assert corpus["self_pairs"][1]["change"] == "mujoco step 0.001 -> 0.0005 s"

@@ -39,9 +39,10 @@ pub struct FidelityArgs {
     /// by each gait's consensus: whether it falls from most starts, and its median distance.
     #[arg(long, requires = "corpus", default_value_t = 1)]
     corpus_worlds: usize,
-    /// Start perturbation of --corpus-worlds (rad, standard deviation).
-    #[arg(long, requires = "corpus", default_value_t = corpus::DEFAULT_RESET_NOISE)]
-    corpus_noise: f64,
+    /// Start perturbation of --corpus-worlds (rad, standard deviation; default 0.002). A
+    /// gait whose config randomises friction also draws each start's world.
+    #[arg(long, requires = "corpus")]
+    corpus_noise: Option<f64>,
 }
 
 /// Runs the suite and prints its table or JSON; notes (what could not be run) go to
@@ -70,9 +71,16 @@ pub fn run(a: FidelityArgs) -> Result<()> {
         }
         None => ContactParams::default(),
     };
-    if a.corpus_worlds <= 1 && a.corpus_noise != corpus::DEFAULT_RESET_NOISE {
+    if a.corpus_worlds <= 1 && a.corpus_noise.is_some() {
         anyhow::bail!("--corpus-noise perturbs the starts of --corpus-worlds: give --corpus-worlds 2 or more");
     }
+    let corpus_opts = corpus::CorpusOptions {
+        self_check: a.corpus_self,
+        worlds: a.corpus_worlds,
+        reset_noise: a.corpus_noise.unwrap_or(corpus::DEFAULT_RESET_NOISE),
+    };
+    // Before the scenarios run, not after.
+    corpus_opts.validate().map_err(|e| anyhow::anyhow!("--corpus-worlds/--corpus-noise: {e}"))?;
     let mut report = if a.corpus_only {
         fidelity::Report::default()
     } else {
@@ -84,11 +92,7 @@ pub fn run(a: FidelityArgs) -> Result<()> {
             &engines,
             &python,
             &contact,
-            &corpus::CorpusOptions {
-                self_check: a.corpus_self,
-                worlds: a.corpus_worlds,
-                reset_noise: a.corpus_noise,
-            },
+            &corpus_opts,
             &mut report.notes,
         )?),
         None => None,

@@ -172,6 +172,8 @@ pub struct Env {
     controlled: Vec<usize>,
     neutral: Vec<f32>,
     neutral_all: Vec<f32>,
+    /// `neutral_all` as this episode holds it (see [`Env::held_pose`]).
+    held_all: Vec<f32>,
     layout: GenomeLayout,
     base: CpgParams,
     obs_layout: ObservationLayout,
@@ -227,6 +229,7 @@ impl Env {
             model,
             controlled,
             neutral,
+            held_all: neutral_all.clone(),
             neutral_all,
             layout,
             base,
@@ -267,6 +270,13 @@ impl Env {
     /// Neutral angles of all the model's joints.
     pub fn neutral_pose(&self) -> &[f32] {
         &self.neutral_all
+    }
+
+    /// Every model joint's hold angle in the current episode: the neutral pose, except
+    /// that with `reset_noise` the joints the env does not drive are held where the noise
+    /// put them at the reset (before the first reset, the neutral pose).
+    pub fn held_pose(&self) -> &[f32] {
+        &self.held_all
     }
 
     /// The configuration.
@@ -358,6 +368,7 @@ impl Env {
             }
             sim_cfg.start_angles = Some(start);
         }
+        self.held_all.clone_from(&neutral_all);
         if let Some(Episode { robot: Driven::Hardware(hw), .. }) = self.episode.take() {
             self.hardware = Some(hw);
         }

@@ -154,8 +154,18 @@ pub fn load(path: &Path) -> Result<Vec<Gait>, FidelityError> {
     }
     // The same gait twice would count twice in every agreement (a GA that found nothing
     // better than its seed writes its seed again as its best).
+    // The engine and our contact settings do not count: every engine replays every gait,
+    // with the suite's contact settings.
+    let replayed_as = |g: &Gait| {
+        let mut cfg = g.cfg.clone();
+        cfg.sim.engine = Engine::Tree;
+        cfg.sim.contact = ContactParams::default();
+        cfg
+    };
     for (i, later) in gaits.iter().enumerate() {
-        if let Some(first) = gaits[..i].iter().find(|g| g.genome == later.genome && g.cfg == later.cfg) {
+        if let Some(first) =
+            gaits[..i].iter().find(|g| g.genome == later.genome && replayed_as(g) == replayed_as(later))
+        {
             return Err(corpus_error(format!(
                 "{}: {} is the same gait as {} (same genome and environment); list it once",
                 path.display(),
@@ -301,7 +311,9 @@ pub fn goals_in(gait: &Gait, seed: u64) -> Result<Goals, FidelityError> {
     env.reset(Some(seed)).map_err(|e| fail(&e))?;
     let world = *env.world();
     let names = env.joint_names();
-    let (model, neutral, driven) = (env.model(), env.neutral_pose(), env.controlled());
+    // The held joints where this start holds them (with `reset_noise`, perturbed as the
+    // driven ones are), so that MuJoCo starts where our engines do.
+    let (model, held, driven) = (env.model(), env.held_pose(), env.controlled());
     let mut q = vec![0.0f32; names.len()];
     let mut qd = q.clone();
     if let Some(robot) = env.backend() {
@@ -318,7 +330,7 @@ pub fn goals_in(gait: &Gait, seed: u64) -> Result<Goals, FidelityError> {
             .iter()
             .enumerate()
             .filter(|(j, _)| !driven.contains(j))
-            .map(|(j, joint)| (joint.name.clone(), neutral[j] as f64)),
+            .map(|(j, joint)| (joint.name.clone(), held[j] as f64)),
     );
     let mut out = Goals {
         name: gait.name.clone(),
@@ -557,10 +569,25 @@ pub struct CorpusOptions {
     pub self_check: bool,
     /// Starts per gait. With more than one, each gait is replayed from the reset seeds
     /// `0..worlds` with its start joint angles perturbed by `reset_noise`, the same starts
-    /// in every engine, and an engine's outcome for the gait is their [`consensus`].
+    /// in every engine, and an engine's outcome for the gait is their [`consensus`]. A gait
+    /// whose config randomises the ground friction also draws each seed's world, the same
+    /// in every engine (MuJoCo is given each world's friction).
     pub worlds: usize,
     /// Standard deviation of the start perturbation (rad), when `worlds > 1`.
     pub reset_noise: f64,
+}
+
+impl CorpusOptions {
+    /// An error naming the option out of range.
+    pub fn validate(&self) -> Result<(), FidelityError> {
+        if self.worlds == 0 || self.worlds > 1000 {
+            return Err(corpus_error(format!("worlds: must be 1..=1000, got {}", self.worlds)));
+        }
+        if self.worlds > 1 && !(self.reset_noise.is_finite() && (0.0..=0.5).contains(&self.reset_noise)) {
+            return Err(corpus_error(format!("reset_noise: must be in [0, 0.5] rad, got {}", self.reset_noise)));
+        }
+        Ok(())
+    }
 }
 
 impl Default for CorpusOptions {
@@ -575,20 +602,20 @@ impl Default for CorpusOptions {
 /// the same gait as far as the robot could tell.
 pub const DEFAULT_RESET_NOISE: f64 = 0.002;
 
-fn median(mut xs: Vec<f64>) -> f64 {
+fn median(mut xs: Vec<f64>) -> Option<f64> {
     xs.sort_by(f64::total_cmp);
     let n = xs.len();
-    if n % 2 == 1 {
-        xs[n / 2]
-    } else {
-        0.5 * (xs[n / 2 - 1] + xs[n / 2])
+    match n {
+        0 => None,
+        _ if n % 2 == 1 => Some(xs[n / 2]),
+        _ => Some(0.5 * (xs[n / 2 - 1] + xs[n / 2])),
     }
 }
 
 /// One outcome for a gait replayed from several starts: it falls if it falls from more
 /// than half of them, and its fall time or distance is the median over the starts that
-/// agree with that verdict. An open-loop shuffle is chaotic (an engine computed more finely
-/// moves a quarter of their distances past the corpus's tolerance), so what can be
+/// agree with that verdict. An open-loop shuffle is chaotic (an engine solved more finely
+/// moves 29–41 % of the corpus's distances past its tolerance), so what can be
 /// compared between engines is where a gait's distances lie, not any one of them.
 pub fn consensus(outcomes: &[Outcome]) -> Option<Outcome> {
     if outcomes.is_empty() {
@@ -598,8 +625,9 @@ pub fn consensus(outcomes: &[Outcome]) -> Option<Outcome> {
     let agreeing: Vec<&Outcome> = outcomes.iter().filter(|o| o.fell == fell).collect();
     Some(Outcome {
         fell,
-        fell_at: fell.then(|| median(agreeing.iter().filter_map(|o| o.fell_at).collect())),
-        distance: median(agreeing.iter().map(|o| o.distance).collect()),
+        fell_at: if fell { median(agreeing.iter().filter_map(|o| o.fell_at).collect()) } else { None },
+        // Never empty: the verdict is that of at least one start.
+        distance: median(agreeing.iter().map(|o| o.distance).collect()).unwrap_or(f64::NAN),
     })
 }
 
@@ -622,7 +650,9 @@ fn replay_ours(
         .map(|r| {
             let (gait, contact) = if refine {
                 let (g, c, what) = refined(engine, &r.gait, contact);
-                change = what;
+                if change.is_empty() {
+                    change = what;
+                }
                 (g, c)
             } else {
                 (r.gait.clone(), *contact)
@@ -662,12 +692,7 @@ pub fn run_with(
     opts: &CorpusOptions,
     notes: &mut Vec<String>,
 ) -> Result<CorpusReport, FidelityError> {
-    if opts.worlds == 0 || opts.worlds > 1000 {
-        return Err(corpus_error(format!("worlds: must be 1..=1000, got {}", opts.worlds)));
-    }
-    if opts.worlds > 1 && !(opts.reset_noise.is_finite() && (0.0..=0.5).contains(&opts.reset_noise)) {
-        return Err(corpus_error(format!("reset_noise: must be in [0, 0.5] rad, got {}", opts.reset_noise)));
-    }
+    opts.validate()?;
     // The goals come first: every engine replays the same ones, for as long as they last.
     let mut replayed = Vec::new();
     for mut gait in load(manifest)? {
@@ -826,6 +851,56 @@ mod tests {
         assert_eq!((c.fell, c.fell_at, c.distance), (true, Some(1.5), 0.2));
         // Half falling is not most.
         assert!(!consensus(&[outcome(true, 0.0), outcome(false, 0.3)]).unwrap().fell);
+    }
+
+    fn arm_gait(noise: f64) -> Gait {
+        let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/corpus/evolved/arm8-tree-g0.15-s1.json");
+        let mut gait = load_best(&file, "arm").expect("arm gait");
+        gait.cfg.episode_seconds = 0.2;
+        gait.cfg.reset_noise = noise;
+        gait
+    }
+
+    #[test]
+    fn a_perturbed_start_is_the_same_in_the_goals_as_in_our_replay() {
+        // An 8-DoF gait holds ten joints; with reset noise they are held where the noise
+        // put them, and MuJoCo must be told so.
+        let gait = arm_gait(0.01);
+        let goals = goals_in(&gait, 3).expect("goals");
+        let mut cfg = gait.cfg.clone();
+        cfg.sim.engine = Engine::Tree;
+        let mut env = Env::new(cfg).expect("env");
+        env.reset(Some(3)).expect("reset");
+        let held = env.held_pose();
+        let mut checked = 0;
+        for (name, angle) in &goals.joints[goals.driven..] {
+            let k = env.model().joints.iter().position(|j| &j.name == name).expect("joint");
+            assert_eq!(*angle, held[k] as f64, "{name}");
+            assert_ne!(held[k], env.neutral_pose()[k], "{name} is perturbed");
+            checked += 1;
+        }
+        assert_eq!(checked, 10);
+    }
+
+    #[test]
+    fn several_starts_are_the_consensus_of_each_seed_replayed() {
+        let gait = arm_gait(0.01);
+        let replayed = [Replayed {
+            starts: (0..3).map(|seed| goals_in(&gait, seed).expect("goals")).collect(),
+            gait: gait.clone(),
+        }];
+        let contact = ContactParams::default();
+        let by_hand: Vec<Outcome> = (0..3)
+            .map(|seed| replay_from(&gait, Engine::Tree, &contact, replayed[0].starts[seed as usize].goals.len(), seed).expect("replay"))
+            .collect();
+        // The starts differ, so the seeds were used.
+        assert!(by_hand[0] != by_hand[1] && by_hand[1] != by_hand[2], "{by_hand:?}");
+        let (ours, _) = replay_ours(&replayed, Engine::Tree, &contact, false);
+        assert_eq!(*ours[0].as_ref().expect("outcome"), consensus(&by_hand).expect("consensus"));
+        // Solved more finely, the same starts go otherwise.
+        let (fine, change) = replay_ours(&replayed, Engine::Tree, &contact, true);
+        assert_eq!(change, "tree.sweeps 8 -> 16");
+        assert_ne!(fine[0].as_ref().expect("outcome"), ours[0].as_ref().expect("outcome"));
     }
 
     #[test]
