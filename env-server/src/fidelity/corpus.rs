@@ -20,6 +20,7 @@ use crate::robot::Engine;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
+use std::borrow::Cow;
 use std::path::{Path, PathBuf};
 
 /// Distance agreement: within this fraction of the larger distance…
@@ -153,9 +154,8 @@ pub fn load(path: &Path) -> Result<Vec<Gait>, FidelityError> {
         return Err(corpus_error(format!("{}: names no gait", path.display())));
     }
     // The same gait twice would count twice in every agreement (a GA that found nothing
-    // better than its seed writes its seed again as its best).
-    // The engine and our contact settings do not count: every engine replays every gait,
-    // with the suite's contact settings.
+    // better than its seed writes its seed again as its best). The engine and our contact
+    // settings do not make another gait: every engine replays every gait, with the suite's.
     let replayed_as = |g: &Gait| {
         let mut cfg = g.cfg.clone();
         cfg.sim.engine = Engine::Tree;
@@ -456,12 +456,6 @@ impl SelfPair {
     }
 }
 
-/// MuJoCo's step in the suite and the corpus: `bench/compare_engines.py`'s `MUJOCO_DT`
-/// (tests/test_mujoco_settings.py holds that at 0.001 s).
-pub const MUJOCO_STEP: f64 = 0.001;
-/// MuJoCo's step for its replay against itself: half of [`MUJOCO_STEP`].
-pub const MUJOCO_FINE_STEP: f64 = MUJOCO_STEP / 2.0;
-
 /// The finer computation of an engine of ours for [`SelfPair`]: the tree with twice its
 /// solver sweeps, rapier with twice its solver iterations. Neither changes what is being
 /// modelled (contacts, friction, servo), only how closely the step's equations are solved.
@@ -503,6 +497,8 @@ pub struct CorpusReport {
 /// What the MuJoCo script answers: one outcome per gait, in order.
 #[derive(Debug, Deserialize)]
 struct MujocoAnswer {
+    /// The step MuJoCo ran at (s).
+    step: f64,
     outcomes: Vec<MujocoOutcome>,
 }
 
@@ -518,15 +514,16 @@ struct MujocoOutcome {
 /// gait's outcome, and its episode summary as our environment would have accumulated
 /// it, in order. One Python process for all of them.
 pub fn replay_mujoco(python: &str, goals: &[Goals]) -> Result<Vec<(Outcome, EpisodeSummary)>, FidelityError> {
-    replay_mujoco_at(python, goals, None)
+    Ok(ask_mujoco(python, goals, None)?.1)
 }
 
-/// [`replay_mujoco`] at MuJoCo step `step` (s; `None`: the suite's, 1 ms).
-pub fn replay_mujoco_at(
+/// [`replay_mujoco`] at MuJoCo step `step` (s; `None`: the script's own,
+/// `bench/compare_engines.py`'s `MUJOCO_DT`), with the step it ran at.
+fn ask_mujoco(
     python: &str,
     goals: &[Goals],
     step: Option<f64>,
-) -> Result<Vec<(Outcome, EpisodeSummary)>, FidelityError> {
+) -> Result<(f64, Vec<(Outcome, EpisodeSummary)>), FidelityError> {
     let request = serde_json::json!({ "urdf": super::mujoco::urdf(), "gaits": goals, "mujoco_dt": step });
     let out = run_script(python, &script(), &request)?;
     let answer: MujocoAnswer = serde_json::from_slice(&out)
@@ -538,7 +535,7 @@ pub fn replay_mujoco_at(
             goals.len()
         )));
     }
-    Ok(answer.outcomes.into_iter().map(|o| (o.outcome, o.summary)).collect())
+    Ok((answer.step, answer.outcomes.into_iter().map(|o| (o.outcome, o.summary)).collect()))
 }
 
 /// The script that replays goals in MuJoCo.
@@ -653,9 +650,9 @@ fn replay_ours(
                 if change.is_empty() {
                     change = what;
                 }
-                (g, c)
+                (Cow::Owned(g), c)
             } else {
-                (r.gait.clone(), *contact)
+                (Cow::Borrowed(&r.gait), *contact)
             };
             let each = r
                 .starts
@@ -669,17 +666,20 @@ fn replay_ours(
     (outcomes, change)
 }
 
-/// Each gait's consensus in MuJoCo at `step` (one Python process for every start).
-fn replay_theirs(python: &str, replayed: &[Replayed], step: Option<f64>) -> Result<Vec<Outcome>, FidelityError> {
+/// Each gait's consensus in MuJoCo at `step` (one Python process for every start), with
+/// the step it ran at.
+fn replay_theirs(python: &str, replayed: &[Replayed], step: Option<f64>) -> Result<(f64, Vec<Outcome>), FidelityError> {
     let flat: Vec<Goals> = replayed.iter().flat_map(|r| r.starts.iter().cloned()).collect();
-    let mut answers = replay_mujoco_at(python, &flat, step)?.into_iter().map(|(o, _)| o);
-    replayed
+    let (ran_at, answers) = ask_mujoco(python, &flat, step)?;
+    let mut answers = answers.into_iter().map(|(o, _)| o);
+    let outcomes = replayed
         .iter()
         .map(|r| {
             let each: Vec<Outcome> = answers.by_ref().take(r.starts.len()).collect();
             consensus(&each).ok_or_else(|| corpus_error(format!("{}: no start", r.gait.name)))
         })
-        .collect()
+        .collect::<Result<_, _>>()?;
+    Ok((ran_at, outcomes))
 }
 
 /// [`run`] with [`CorpusOptions`]: several starts per gait, and each engine against
@@ -732,9 +732,12 @@ pub fn run_with(
             notes.push(format!("corpus: {}: not run: no gait replayed", engine.name()));
         }
     }
+    // MuJoCo's own step, which its replay against itself halves.
+    let mut mujoco_step = None;
     if engines.contains(&SuiteEngine::Mujoco) {
         match replay_theirs(python, &replayed, None) {
-            Ok(outcomes) => {
+            Ok((step, outcomes)) => {
+                mujoco_step = Some(step);
                 for (res, o) in results.iter_mut().zip(outcomes) {
                     res.outcomes.push((SuiteEngine::Mujoco, o));
                 }
@@ -765,9 +768,12 @@ pub fn run_with(
                         .collect();
                     (outcomes, change)
                 }
-                None => match replay_theirs(python, &replayed, Some(MUJOCO_FINE_STEP)) {
-                    Ok(outcomes) => (outcomes.into_iter().map(Some).collect(), format!("mujoco step {MUJOCO_STEP} -> {MUJOCO_FINE_STEP} s")),
-                    Err(e) => {
+                None => match mujoco_step.map(|step| (step, replay_theirs(python, &replayed, Some(step / 2.0)))) {
+                    None => continue,
+                    Some((step, Ok((fine, outcomes)))) => {
+                        (outcomes.into_iter().map(Some).collect(), format!("mujoco step {step} -> {fine} s"))
+                    }
+                    Some((_, Err(e))) => {
                         notes.push(format!("corpus: mujoco refined: not run: {e}"));
                         continue;
                     }
